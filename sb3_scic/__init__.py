@@ -1,0 +1,11 @@
+"""sb3-scic: SCIC (situation-dependent causal influence) on top of MADDPG for Stable-Baselines3.
+
+Importing the package registers the paper's tasks as Gymnasium ids (``sb3_scic/Navigation3-v0``, ...).
+"""
+
+from sb3_scic.version import __version__
+from sb3_scic.wrappers.registration import ENV_IDS, register_envs
+
+register_envs()
+
+__all__ = ["ENV_IDS", "__version__", "register_envs"]
