@@ -1,0 +1,17 @@
+"""MADDPG for joint multi-agent environments."""
+
+from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
+from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
+from sb3_scic.maddpg.maddpg import MADDPG
+from sb3_scic.maddpg.policies import CentralizedCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
+
+__all__ = [
+    "MADDPG",
+    "CentralizedCritic",
+    "IntrinsicRewardHook",
+    "MADDPGPolicy",
+    "MlpPolicy",
+    "MultiAgentActor",
+    "MultiAgentReplayBuffer",
+    "MultiAgentReplayBufferSamples",
+]

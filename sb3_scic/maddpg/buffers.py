@@ -1,0 +1,151 @@
+"""Replay buffer that keeps every agent's own reward with each joint transition."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+
+class MultiAgentReplayBufferSamples(NamedTuple):
+    """
+    A batch of joint transitions.
+
+    :param observations: ``(batch, n_agents, obs_dim)``
+    :param actions: ``(batch, n_agents, act_dim)`` for Box actions (in [-1, 1]),
+        ``(batch, n_agents)`` action indices for ``MultiDiscrete``
+    :param next_observations: ``(batch, n_agents, obs_dim)``
+    :param dones: ``(batch, 1)`` termination flags, zero on time-limit truncation
+    :param rewards: ``(batch, n_agents)`` per-agent rewards
+    :param indices: ``(batch,)`` flat buffer slot of each transition (``pos * n_envs + env``), so that
+        per-transition caches (e.g. intrinsic-reward scores) can be kept beside the buffer
+    """
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    indices: th.Tensor
+
+
+class MultiAgentReplayBuffer(ReplayBuffer):
+    """
+    SB3 replay buffer for joint multi-agent transitions.
+
+    The scalar reward SB3 passes to :meth:`add` is the team mean; the per-agent rewards come from
+    ``info["agent_rewards"]`` of every env (a float array of shape ``(n_agents,)``), which the joint
+    environments of ``sb3_scic.wrappers`` provide. Without it (an env that only returns a team reward)
+    every agent receives the scalar reward.
+
+    :param buffer_size: Max number of transitions in the buffer
+    :param observation_space: joint observation space ``Box((n_agents, obs_dim))``
+    :param action_space: joint action space ``Box((n_agents, act_dim))`` or ``MultiDiscrete``
+    :param device: PyTorch device
+    :param n_envs: Number of parallel environments
+    :param optimize_memory_usage: not supported for multi-agent buffers (kept for the SB3 signature)
+    :param handle_timeout_termination: do not treat time-limit truncation as termination
+    """
+
+    agent_rewards: np.ndarray
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+    ) -> None:
+        if optimize_memory_usage:
+            raise ValueError("MultiAgentReplayBuffer does not support optimize_memory_usage=True")
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:
+            raise ValueError(
+                f"observation_space must be a joint Box of shape (n_agents, obs_dim), got {observation_space}"
+            )
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=False,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        self.n_agents = int(observation_space.shape[0])
+        self.agent_rewards = np.zeros((self.buffer_size, self.n_envs, self.n_agents), dtype=np.float32)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        pos = self.pos
+        for env_idx, info in enumerate(infos):
+            agent_rewards = info.get("agent_rewards")
+            if agent_rewards is None:
+                self.agent_rewards[pos, env_idx] = reward[env_idx]
+                continue
+            agent_rewards = np.asarray(agent_rewards, dtype=np.float32)
+            if agent_rewards.shape != (self.n_agents,):
+                raise ValueError(
+                    f"info['agent_rewards'] must have shape ({self.n_agents},), got {agent_rewards.shape}"
+                )
+            self.agent_rewards[pos, env_idx] = agent_rewards
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> MultiAgentReplayBufferSamples:
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        rewards = self.agent_rewards[batch_inds, env_indices]
+        if env is not None and env.norm_reward:
+            # VecNormalize scales rewards by one running std; apply it to each agent's reward alike.
+            rewards = env.normalize_reward(rewards).astype(np.float32)
+        actions = self.actions[batch_inds, env_indices]
+        if isinstance(self.action_space, spaces.MultiDiscrete):
+            actions = actions.reshape(len(batch_inds), self.n_agents)
+        else:
+            actions = actions.reshape(len(batch_inds), self.n_agents, -1)
+        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+        obs = self._normalize_obs(self.observations[batch_inds, env_indices], env)
+        next_obs = self._normalize_obs(self.next_observations[batch_inds, env_indices], env)
+        assert isinstance(obs, np.ndarray) and isinstance(next_obs, np.ndarray)
+        return MultiAgentReplayBufferSamples(
+            observations=self.to_torch(obs),
+            actions=self.to_torch(actions),
+            next_observations=self.to_torch(next_obs),
+            dones=self.to_torch(dones.reshape(-1, 1)),
+            rewards=self.to_torch(rewards),
+            indices=th.as_tensor(batch_inds * self.n_envs + env_indices, device=self.device),
+        )
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:  # type: ignore[override]
+        upper_bound = self.buffer_size if self.full else self.pos
+        if upper_bound == 0:
+            raise ValueError("Cannot sample from an empty replay buffer")
+        batch_inds = np.random.randint(0, upper_bound, size=batch_size)
+        return self._get_samples(batch_inds, env=env)
+
+    def get_transitions(self, flat_indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Raw stored ``(observations, actions, next_observations)`` at flat slots ``pos * n_envs + env``.
+
+        :param flat_indices: flat slot indices, as in :attr:`MultiAgentReplayBufferSamples.indices`
+        """
+        pos, env_idx = np.divmod(np.asarray(flat_indices), self.n_envs)
+        return self.observations[pos, env_idx], self.actions[pos, env_idx], self.next_observations[pos, env_idx]
+
+    def size_flat(self) -> int:
+        """Number of stored transitions over all envs."""
+        return self.size() * self.n_envs

@@ -1,0 +1,295 @@
+"""Decentralised actors and centralised critics of MADDPG, all agents in one batched module."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_scic.common.batched_mlp import BatchedMLP
+from sb3_scic.maddpg.joint_spaces import JointSpec, joint_spec
+
+
+def _agent_id_features(n_agents: int, batch_shape: tuple[int, ...], device: th.device) -> th.Tensor:
+    """One-hot agent ids broadcast to ``(n_agents, *batch_shape, n_agents)``, the input of shared networks."""
+    eye = th.eye(n_agents, device=device)
+    return eye.view(n_agents, *([1] * len(batch_shape)), n_agents).expand(n_agents, *batch_shape, n_agents)
+
+
+class MultiAgentActor(nn.Module):
+    """
+    The N decentralised actors mu_i(o_i): agent i's output depends only on row i of the observation.
+
+    :param n_agents: number of agents
+    :param obs_dim: observation size of one agent
+    :param out_dim: action size (Box) or number of choices (logits, ``MultiDiscrete``)
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation function
+    :param share_parameters: one network for every agent, told apart by a one-hot agent id input
+    :param squash: apply tanh (Box actions in [-1, 1]); logits are returned unsquashed otherwise
+    """
+
+    optimizer: th.optim.Optimizer
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        out_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+        share_parameters: bool = False,
+        squash: bool = True,
+    ) -> None:
+        super().__init__()
+        self.n_agents = n_agents
+        self.share_parameters = share_parameters
+        self.squash = squash
+        in_dim = obs_dim + (n_agents if share_parameters else 0)
+        self.mlp = BatchedMLP(1 if share_parameters else n_agents, in_dim, out_dim, net_arch, activation_fn)
+
+    def preactivation(self, obs: th.Tensor) -> th.Tensor:
+        """
+        :param obs: ``(batch, n_agents, obs_dim)``
+        :return: ``(batch, n_agents, out_dim)`` before the tanh (the logits for discrete actions)
+        """
+        x = obs.transpose(0, 1)  # (n_agents, batch, obs_dim)
+        if self.share_parameters:
+            x = th.cat([x, _agent_id_features(self.n_agents, x.shape[1:2], x.device)], dim=-1)
+            out = self.mlp(x.reshape(1, -1, x.shape[-1])).reshape(self.n_agents, obs.shape[0], -1)
+        else:
+            out = self.mlp(x)
+        return out.transpose(0, 1)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        out = self.preactivation(obs)
+        return th.tanh(out) if self.squash else out
+
+
+class CentralizedCritic(nn.Module):
+    """
+    The N centralised critics Q_i(o_1..o_N, a_1..a_N), one output per agent.
+
+    Every critic can be given its own joint action (``forward_per_critic``), which is what the actor
+    update needs: critic i sees mu_i(o_i) in slot i and the batch actions elsewhere.
+
+    :param n_agents: number of agents
+    :param obs_dim: observation size of one agent
+    :param action_dim: action size of one agent as fed to the critic (one-hot size for discrete)
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation function
+    :param share_parameters: one critic network for every agent, with a one-hot agent id input
+    """
+
+    optimizer: th.optim.Optimizer
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        action_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+        share_parameters: bool = False,
+    ) -> None:
+        super().__init__()
+        self.n_agents = n_agents
+        self.share_parameters = share_parameters
+        in_dim = n_agents * (obs_dim + action_dim) + (n_agents if share_parameters else 0)
+        self.mlp = BatchedMLP(1 if share_parameters else n_agents, in_dim, 1, net_arch, activation_fn)
+
+    def _q(self, x: th.Tensor) -> th.Tensor:
+        """:param x: ``(n_agents, batch, joint_dim)``, one input per critic; :return: ``(batch, n_agents)``"""
+        if self.share_parameters:
+            x = th.cat([x, _agent_id_features(self.n_agents, x.shape[1:2], x.device)], dim=-1)
+            q = self.mlp(x.reshape(1, -1, x.shape[-1])).reshape(self.n_agents, -1)
+        else:
+            q = self.mlp(x).squeeze(-1)
+        return q.transpose(0, 1)
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        :param obs: ``(batch, n_agents, obs_dim)``
+        :param actions: ``(batch, n_agents, action_dim)``, the same joint action for every critic
+        :return: ``(batch, n_agents)``, column i is Q_i
+        """
+        joint = th.cat([obs.flatten(1), actions.flatten(1)], dim=-1)
+        return self._q(joint.unsqueeze(0).expand(self.n_agents, *joint.shape))
+
+    def forward_per_critic(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        :param obs: ``(batch, n_agents, obs_dim)``
+        :param actions: ``(n_agents, batch, n_agents, action_dim)``, entry i is the joint action critic i sees
+        :return: ``(batch, n_agents)``
+        """
+        flat_obs = obs.flatten(1).unsqueeze(0).expand(self.n_agents, -1, -1)
+        return self._q(th.cat([flat_obs, actions.flatten(2)], dim=-1))
+
+
+class MADDPGPolicy(BasePolicy):
+    """
+    Policy of MADDPG: decentralised actors, centralised critics and their target networks.
+
+    :param observation_space: joint observation space ``Box((n_agents, obs_dim))``
+    :param action_space: joint action space, ``Box((n_agents, act_dim))`` or ``MultiDiscrete``
+    :param lr_schedule: learning rate schedule (the algorithm sets the critic's own rate)
+    :param net_arch: hidden layer sizes, a list for both or ``dict(pi=[...], qf=[...])``
+    :param activation_fn: activation function
+    :param share_actor_parameters: one actor network for all agents (agent id as input)
+    :param share_critic_parameters: one critic network for all agents (agent id as input)
+    :param gumbel_temperature: temperature of the Gumbel-softmax of discrete actors
+    :param optimizer_class: optimizer class
+    :param optimizer_kwargs: optimizer keyword arguments, excluding the learning rate
+    """
+
+    actor: MultiAgentActor
+    actor_target: MultiAgentActor
+    critic: CentralizedCritic
+    critic_target: CentralizedCritic
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        share_actor_parameters: bool = False,
+        share_critic_parameters: bool = False,
+        gumbel_temperature: float = 1.0,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        self.spec: JointSpec = joint_spec(observation_space, action_space)
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=not self.spec.discrete,
+        )
+        if gumbel_temperature <= 0:
+            raise ValueError(f"gumbel_temperature must be positive, got {gumbel_temperature}")
+        if net_arch is None:
+            net_arch = [64, 64]
+        if isinstance(net_arch, dict):
+            if set(net_arch) != {"pi", "qf"}:
+                raise ValueError(f"net_arch as a dict needs exactly the keys 'pi' and 'qf', got {sorted(net_arch)}")
+            actor_arch, critic_arch = list(net_arch["pi"]), list(net_arch["qf"])
+        else:
+            actor_arch = critic_arch = list(net_arch)
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.share_actor_parameters = share_actor_parameters
+        self.share_critic_parameters = share_critic_parameters
+        self.gumbel_temperature = gumbel_temperature
+        self._actor_arch, self._critic_arch = actor_arch, critic_arch
+        self._build(lr_schedule)
+
+    def _make_actor(self) -> MultiAgentActor:
+        spec = self.spec
+        return MultiAgentActor(
+            spec.n_agents,
+            spec.obs_dim,
+            spec.action_dim,
+            self._actor_arch,
+            self.activation_fn,
+            share_parameters=self.share_actor_parameters,
+            squash=not spec.discrete,
+        )
+
+    def _make_critic(self) -> CentralizedCritic:
+        spec = self.spec
+        return CentralizedCritic(
+            spec.n_agents,
+            spec.obs_dim,
+            spec.action_dim,
+            self._critic_arch,
+            self.activation_fn,
+            share_parameters=self.share_critic_parameters,
+        )
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.actor = self._make_actor()
+        self.actor_target = self._make_actor()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic = self._make_critic()
+        self.critic_target = self._make_critic()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        self.actor_target.train(False)
+        self.critic_target.train(False)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                share_actor_parameters=self.share_actor_parameters,
+                share_critic_parameters=self.share_critic_parameters,
+                gumbel_temperature=self.gumbel_temperature,
+                lr_schedule=self._dummy_schedule,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+            )
+        )
+        return data
+
+    # --- actions as the critic sees them -------------------------------------------------------------
+
+    def critic_actions(self, buffer_actions: th.Tensor) -> th.Tensor:
+        """
+        Stored actions in the critic's input format.
+
+        :param buffer_actions: ``(batch, n_agents, act_dim)`` in [-1, 1], or ``(batch, n_agents)`` indices
+        :return: ``(batch, n_agents, action_dim)`` (one-hot for discrete actions)
+        """
+        if self.spec.discrete:
+            return F.one_hot(buffer_actions.long(), self.spec.action_dim).float()
+        return buffer_actions
+
+    def policy_actions(self, obs: th.Tensor, target: bool = False) -> tuple[th.Tensor, th.Tensor]:
+        """
+        Differentiable actions of the actors for the critics.
+
+        Box actions are the tanh outputs. Discrete actions are straight-through Gumbel-softmax samples:
+        one-hot in the forward pass, the gradient of the relaxed sample in the backward pass.
+
+        :param obs: ``(batch, n_agents, obs_dim)``
+        :param target: use the target actors
+        :return: the actions ``(batch, n_agents, action_dim)`` and the pre-activations (for regularisation)
+        """
+        actor = self.actor_target if target else self.actor
+        pre = actor.preactivation(obs)
+        if self.spec.discrete:
+            return F.gumbel_softmax(pre, tau=self.gumbel_temperature, hard=True), pre
+        return th.tanh(pre), pre
+
+    def forward(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self._predict(observation, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        assert isinstance(observation, th.Tensor)
+        if not self.spec.discrete:
+            # Exploration noise for Box actions is added by the algorithm (``action_noise``).
+            return self.actor(observation)
+        logits = self.actor(observation)
+        if deterministic:
+            return logits.argmax(dim=-1)
+        # Sampling from the softmax is what the Gumbel-max trick behind Gumbel-softmax draws from.
+        return th.distributions.Categorical(logits=logits / self.gumbel_temperature).sample()
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.actor.train(mode)
+        self.critic.train(mode)
+        self.training = mode
+
+
+MlpPolicy = MADDPGPolicy
