@@ -3,9 +3,22 @@
 Importing the package registers the paper's tasks as Gymnasium ids (``sb3_scic/Navigation3-v0``, ...).
 """
 
+from sb3_scic.intrinsic import IntrinsicRewardCallback, SCICIntrinsicReward, SCICRewardCallback
+from sb3_scic.maddpg import MADDPG, IntrinsicRewardHook
+from sb3_scic.scic import SCICMADDPG
 from sb3_scic.version import __version__
 from sb3_scic.wrappers.registration import ENV_IDS, register_envs
 
 register_envs()
 
-__all__ = ["ENV_IDS", "__version__", "register_envs"]
+__all__ = [
+    "ENV_IDS",
+    "MADDPG",
+    "SCICMADDPG",
+    "IntrinsicRewardCallback",
+    "IntrinsicRewardHook",
+    "SCICIntrinsicReward",
+    "SCICRewardCallback",
+    "__version__",
+    "register_envs",
+]

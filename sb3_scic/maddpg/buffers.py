@@ -52,6 +52,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     """
 
     agent_rewards: np.ndarray
+    insertion_index: np.ndarray
 
     def __init__(
         self,
@@ -80,6 +81,10 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         )
         self.n_agents = int(observation_space.shape[0])
         self.agent_rewards = np.zeros((self.buffer_size, self.n_envs, self.n_agents), dtype=np.float32)
+        # Running count of add() calls at the time each slot was written (-1: never written). Caches kept
+        # beside the buffer compare it with what they saw, to notice slots overwritten by the ring buffer.
+        self.insertion_index = np.full(self.buffer_size, -1, dtype=np.int64)
+        self.n_added = 0
 
     def add(
         self,
@@ -102,6 +107,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
                     f"info['agent_rewards'] must have shape ({self.n_agents},), got {agent_rewards.shape}"
                 )
             self.agent_rewards[pos, env_idx] = agent_rewards
+        self.insertion_index[pos] = self.n_added
+        self.n_added += 1
         super().add(obs, next_obs, action, reward, done, infos)
 
     def _get_samples(  # type: ignore[override]
@@ -137,15 +144,10 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         batch_inds = np.random.randint(0, upper_bound, size=batch_size)
         return self._get_samples(batch_inds, env=env)
 
-    def get_transitions(self, flat_indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def insertion_of(self, flat_indices: np.ndarray) -> np.ndarray:
         """
-        Raw stored ``(observations, actions, next_observations)`` at flat slots ``pos * n_envs + env``.
+        When each flat slot ``pos * n_envs + env`` was last written (its :attr:`insertion_index`).
 
         :param flat_indices: flat slot indices, as in :attr:`MultiAgentReplayBufferSamples.indices`
         """
-        pos, env_idx = np.divmod(np.asarray(flat_indices), self.n_envs)
-        return self.observations[pos, env_idx], self.actions[pos, env_idx], self.next_observations[pos, env_idx]
-
-    def size_flat(self) -> int:
-        """Number of stored transitions over all envs."""
-        return self.size() * self.n_envs
+        return self.insertion_index[np.asarray(flat_indices) // self.n_envs]
