@@ -1,0 +1,236 @@
+"""
+One Gymnasium env for the joint transition of all learning agents of a PettingZoo parallel env.
+
+MADDPG's replay buffer has to store one joint transition per step (all agents' observations, actions and
+rewards together), so each learning agent is a row of one observation / action array rather than an
+env of its own as with SuperSuit's per-agent vectorization.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from pettingzoo.utils.env import ParallelEnv
+
+from sb3_scic.wrappers.actions import ACTION_MODES, make_action_adapter
+from sb3_scic.wrappers.fixed_policies import FixedPolicy, WorldPolicy
+
+if TYPE_CHECKING:
+    from mpe2._mpe_utils.core import World
+
+
+class JointParallelEnv(gym.Env[np.ndarray, np.ndarray]):
+    """
+    Gymnasium view of a PettingZoo ``ParallelEnv``: one step is one joint step of every learning agent;
+    the other agents are driven inside the wrapper by fixed policies.
+
+    - Observation: ``Box(-inf, inf, (n_agents, obs_dim), float32)``; row ``i`` holds learner ``i``'s
+      observation in its first ``obs_dims[i]`` entries and zeros after them.
+    - Action: see :mod:`sb3_scic.wrappers.actions` (``action_mode``).
+    - Reward: the mean of the learners' rewards; ``info["agent_rewards"]`` holds each of them
+      (``float32``, shape ``(n_agents,)``) and ``info["agent_infos"]`` copies of the env's per-agent infos.
+    - Episode end: ``terminated`` if any learner terminates, ``truncated`` if any is truncated (mpe2's
+      ``max_cycles``) and none terminated, so SB3 bootstraps through time limits. Agents that the env
+      removes mid-episode end the episode too, since a joint transition needs every row.
+
+    :param parallel_env: the PettingZoo parallel env (its ``render_mode`` is the wrapper's)
+    :param learning_agents: names of the agents that learn, in joint-row order; default: every agent
+        without a fixed policy, in the env's ``possible_agents`` order
+    :param fixed_policies: a policy for each agent that does not learn: a callable from that agent's
+        observation to its native action, or a :class:`~sb3_scic.wrappers.fixed_policies.WorldPolicy`
+        that reads the unwrapped env's ``world`` (mpe2)
+    :param action_mode: ``"force2d"`` (a 2-D force per agent), ``"raw"`` (the env's own spaces stacked)
+        or ``"discrete"`` (``MultiDiscrete``)
+    """
+
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        parallel_env: ParallelEnv,
+        learning_agents: Sequence[str] | None = None,
+        fixed_policies: Mapping[str, FixedPolicy] | None = None,
+        action_mode: str = "force2d",
+    ) -> None:
+        if not isinstance(parallel_env, ParallelEnv):
+            raise TypeError(f"parallel_env must be a pettingzoo ParallelEnv, got {type(parallel_env).__name__}")
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        self.parallel_env = parallel_env
+        self.action_mode = action_mode
+        possible = [str(agent) for agent in parallel_env.possible_agents]
+        fixed_policies = dict(fixed_policies or {})
+
+        unknown_fixed = sorted(set(fixed_policies) - set(possible))
+        if unknown_fixed:
+            raise ValueError(f"fixed_policies names unknown agent(s) {unknown_fixed}; the env's agents are {possible}")
+        if learning_agents is None:
+            learners = [agent for agent in possible if agent not in fixed_policies]
+        else:
+            learners = [str(agent) for agent in learning_agents]
+            unknown = [agent for agent in learners if agent not in possible]
+            if unknown:
+                raise ValueError(f"learning_agents names unknown agent(s) {unknown}; the env's agents are {possible}")
+            if len(set(learners)) != len(learners):
+                raise ValueError(f"learning_agents must not repeat a name, got {learners}")
+            both = [agent for agent in learners if agent in fixed_policies]
+            if both:
+                raise ValueError(f"agent(s) {both} are in learning_agents and have a fixed policy; pick one")
+        if not learners:
+            raise ValueError(f"learning_agents must name at least one agent of {possible}")
+        missing = [agent for agent in possible if agent not in learners and agent not in fixed_policies]
+        if missing:
+            raise ValueError(
+                f"fixed_policies is missing a policy for the non-learning agent(s) {missing} "
+                "(a callable from the agent's observation to its action, or a WorldPolicy)"
+            )
+
+        self._learners = tuple(learners)
+        self._n_possible = len(possible)
+        self._fixed_ids = tuple(agent for agent in possible if agent not in learners)
+        self.n_agents = len(learners)
+
+        obs_dims = []
+        for agent in learners:
+            space = parallel_env.observation_space(agent)
+            if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+                raise ValueError(f"the observation space of learning agent {agent!r} must be a 1-D Box, got {space}")
+            obs_dims.append(int(space.shape[0]))
+        self._obs_dims = tuple(obs_dims)
+        self.obs_dim = max(obs_dims)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.n_agents, self.obs_dim), dtype=np.float32)
+
+        self._action_adapter = make_action_adapter(action_mode, [parallel_env.action_space(agent) for agent in learners])
+        self.action_space = self._action_adapter.space
+
+        self._observation_policies: list[tuple[str, Any]] = []
+        self._world_policies: list[tuple[str, WorldPolicy, Any, spaces.Space]] = []
+        for agent in self._fixed_ids:
+            policy = fixed_policies[agent]
+            if isinstance(policy, WorldPolicy):
+                self._world_policies.append((agent, policy, self._world_entity(agent), parallel_env.action_space(agent)))
+            elif callable(policy):
+                self._observation_policies.append((agent, policy))
+            else:
+                raise ValueError(f"fixed_policies[{agent!r}] must be callable or a WorldPolicy, got {type(policy).__name__}")
+
+        self.render_mode = getattr(parallel_env, "render_mode", None)
+        self.metadata = {
+            "render_modes": list(parallel_env.metadata.get("render_modes", type(self).metadata["render_modes"])),
+            "render_fps": parallel_env.metadata.get("render_fps", type(self).metadata["render_fps"]),
+        }
+
+        # Reused every step: the padded rows are never written, so they stay zero.
+        self._obs_buffer = np.zeros((self.n_agents, self.obs_dim), dtype=np.float32)
+        self._fixed_observations: dict[str, np.ndarray] = {}
+        self._world: Any = None
+        self._needs_reset = True
+
+    # ------------------------------------------------------------------ introspection
+
+    @property
+    def agent_ids(self) -> tuple[str, ...]:
+        """Names of the learning agents, in joint-row order."""
+        return self._learners
+
+    @property
+    def obs_dims(self) -> tuple[int, ...]:
+        """True observation size of each learning agent (row ``i`` is zero after ``obs_dims[i]``)."""
+        return self._obs_dims
+
+    @property
+    def fixed_agent_ids(self) -> tuple[str, ...]:
+        """Names of the agents driven by fixed policies."""
+        return self._fixed_ids
+
+    @property
+    def world(self) -> World:
+        """The mpe2 ``World`` of the wrapped env (raises ``AttributeError`` for envs without one)."""
+        world = getattr(self.parallel_env.unwrapped, "world", None)
+        if world is None:
+            raise AttributeError(f"the wrapped env {self.parallel_env} has no mpe2 world")
+        return world
+
+    def _world_entity(self, agent: str) -> Any:
+        try:
+            world = self.world
+        except AttributeError as error:
+            raise ValueError(
+                f"fixed_policies[{agent!r}] is a WorldPolicy, which needs an env exposing `unwrapped.world` (mpe2)"
+            ) from error
+        for entity in world.agents:
+            if entity.name == agent:
+                return entity
+        raise ValueError(f"agent {agent!r} has no entity of that name in the env's world")
+
+    # ------------------------------------------------------------------ gymnasium API
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        observations, infos = self.parallel_env.reset(seed=seed, options=options)
+        if self._world_policies:
+            # mpe2 resets its world in place; fetched once per episode to keep the wrapper chain off the step path.
+            self._world = self.world
+            # Drawn from the wrapper's generator, so reset(seed) fixes the scripted agents' randomness too.
+            seeds = self.np_random.integers(0, 2**63 - 1, size=len(self._world_policies))
+            for (_, policy, _, _), policy_seed in zip(self._world_policies, seeds, strict=True):
+                policy.reset(np.random.default_rng(int(policy_seed)))
+        self._needs_reset = False
+        return self._joint_observation(observations), {"agent_infos": self._copy_infos(infos)}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise RuntimeError("the episode is over (or has not started): call reset() before step()")
+        learners = self._learners
+        actions = dict(zip(learners, self._action_adapter.to_native(action), strict=True))
+        if self._fixed_ids:
+            live = self.parallel_env.agents
+            for agent, policy in self._observation_policies:
+                if agent in live:
+                    actions[agent] = policy(self._fixed_observations[agent])
+            for agent, world_policy, entity, space in self._world_policies:
+                if agent in live:
+                    actions[agent] = world_policy(self._world, entity, space)
+
+        observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions)
+
+        reward_list = [float(rewards.get(agent, 0.0)) for agent in learners]
+        terminated = any(terminations.get(agent, False) for agent in learners)
+        truncated = not terminated and any(truncations.get(agent, False) for agent in learners)
+        if not (terminated or truncated) and len(self.parallel_env.agents) < self._n_possible:
+            # The env removed a learner without flagging it; the joint transition cannot continue.
+            truncated = any(agent not in self.parallel_env.agents for agent in learners)
+        self._needs_reset = terminated or truncated
+        info = {"agent_rewards": np.array(reward_list, dtype=np.float32), "agent_infos": self._copy_infos(infos)}
+        return self._joint_observation(observations), sum(reward_list) / self.n_agents, terminated, truncated, info
+
+    def render(self) -> Any:
+        """Frames come from the wrapped env; build it with ``render_mode="rgb_array"`` for ``VecVideoRecorder``."""
+        return self.parallel_env.render()
+
+    def close(self) -> None:
+        self.parallel_env.close()
+
+    # ------------------------------------------------------------------ helpers
+
+    def _joint_observation(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        buffer = self._obs_buffer
+        for row, (agent, dim) in enumerate(zip(self._learners, self._obs_dims, strict=True)):
+            observation = observations.get(agent)
+            if observation is None:
+                buffer[row] = 0.0
+            else:
+                buffer[row, :dim] = observation
+        for agent, _ in self._observation_policies:
+            if agent in observations:
+                self._fixed_observations[agent] = observations[agent]
+        # A copy, because callers keep observations (gymnasium requires that no two calls share data).
+        return buffer.copy()
+
+    def _copy_infos(self, infos: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+        # mpe2 hands out the same per-agent dict objects on every call.
+        return {agent: dict(infos.get(agent) or {}) for agent in self._learners}
