@@ -194,7 +194,7 @@ def test_episode_truncates_at_max_cycles_and_refuses_steps_after() -> None:
 
 
 def test_force2d_transitions_equal_mpe2_fed_the_equivalent_actions() -> None:
-    env = make_navigation(3)
+    env = make_navigation(3, integration="mpe2")  # raw mpe2 integrates position first
     reference = simple_spread_v3.parallel_env(N=3, continuous_actions=True)
     rng = np.random.default_rng(7)
     obs, _ = env.reset(seed=11)
@@ -223,7 +223,9 @@ def test_force2d_transitions_equal_mpe2_fed_the_equivalent_actions() -> None:
     ],
 )
 def test_action_moves_agent_along_the_axis(mode: str, plus_x: Any, plus_y: Any, minus_x: Any) -> None:
-    env = make_navigation(3, action_mode=mode)
+    # mpe2's own order makes the force visible in the velocity alone after one step (the original
+    # MPE order is covered in test_wrappers_integration.py).
+    env = make_navigation(3, action_mode=mode, integration="mpe2")
     env.reset(seed=0)
     start = {"agent_0": (-0.8, -0.8), "agent_1": (0.8, 0.8), "agent_2": (0.8, -0.8)}
     _place(env, start)

@@ -22,7 +22,7 @@ def _place(env: JointParallelEnv, positions: dict[str, tuple[float, float]]) -> 
 
 
 def _still_step(env: JointParallelEnv) -> tuple[np.ndarray, float, dict[str, Any]]:
-    """One step with idle predators; mpe2 moves positions by the old (zero) velocity, so they stay put."""
+    """One step with idle predators; mpe2's order moves positions by the old (zero) velocity, so they stay put."""
     obs, reward, _, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
     return obs, float(reward), info
 
@@ -33,7 +33,7 @@ def _slot(obs_row: np.ndarray, k: int) -> np.ndarray:
 
 
 def test_entities_beyond_view_radius_are_zeros() -> None:
-    env = make_predator_prey(3, prey_policy="random")
+    env = make_predator_prey(3, prey_policy="random", integration="mpe2")
     env.reset(seed=0)
     _place(
         env,
@@ -61,7 +61,7 @@ def test_entities_beyond_view_radius_are_zeros() -> None:
 
 
 def test_visible_prey_shows_position_and_velocity_and_full_view_shows_all() -> None:
-    env = make_predator_prey(3, prey_policy="random")
+    env = make_predator_prey(3, prey_policy="random", integration="mpe2")
     env.reset(seed=0)
     _place(env, {"predator_0": (0.0, 0.0), "predator_1": (0.6, 0.0), "predator_2": (0.0, -0.6), "prey_0": (-0.2, 0.0), **FAR})
     env.world.agents[3].state.p_vel = np.array([0.3, -0.1])
@@ -72,7 +72,7 @@ def test_visible_prey_shows_position_and_velocity_and_full_view_shows_all() -> N
     np.testing.assert_allclose(obs[0][14:16], prey.state.p_vel, atol=1e-6)
     assert np.any(obs[0][14:16] != 0.0)
 
-    full = make_predator_prey(3, view_radius=None, prey_policy="random")
+    full = make_predator_prey(3, view_radius=None, prey_policy="random", integration="mpe2")
     full.reset(seed=0)
     _place(full, {"predator_0": (0.0, 0.0), "predator_1": (0.6, 0.0), "predator_2": (0.0, -0.6), "prey_0": (-0.5, 0.0), **FAR})
     obs, _, _ = _still_step(full)
@@ -81,7 +81,7 @@ def test_visible_prey_shows_position_and_velocity_and_full_view_shows_all() -> N
 
 
 def test_every_predator_gets_ten_per_collision() -> None:
-    env = make_predator_prey(3, prey_policy="random")
+    env = make_predator_prey(3, prey_policy="random", integration="mpe2")
     env.reset(seed=0)
     _place(env, {"predator_0": (0.0, 0.0), "predator_1": (0.6, 0.0), "predator_2": (0.0, -0.6), "prey_0": (0.1, 0.0), **FAR})
     _, reward, info = _still_step(env)

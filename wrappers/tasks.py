@@ -9,6 +9,7 @@ from mpe2 import simple_line_v1, simple_spread_v3
 
 from sb3_scic.wrappers.actions import ACTION_MODES
 from sb3_scic.wrappers.fixed_policies import WorldPolicy
+from sb3_scic.wrappers.integration import set_integration
 from sb3_scic.wrappers.joint_env import JointParallelEnv
 from sb3_scic.wrappers.predator_prey import predator_prey_parallel_env
 from sb3_scic.wrappers.prey_policies import make_prey_policy
@@ -23,12 +24,18 @@ def _check_common(n_agents: int, max_cycles: int, action_mode: str, *, min_agent
         raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
 
 
+def _with_integration(env: JointParallelEnv, integration: str) -> JointParallelEnv:
+    set_integration(env.world, integration)
+    return env
+
+
 def make_navigation(
     n_agents: int = 3,
     local_ratio: float = 0.5,
     max_cycles: int = 25,
     action_mode: str = "force2d",
     render_mode: str | None = None,
+    integration: str = "mpe",
 ) -> JointParallelEnv:
     """
     Cooperative Navigation: mpe2's ``simple_spread_v3`` with ``n_agents`` agents and as many landmarks.
@@ -38,6 +45,8 @@ def make_navigation(
     :param max_cycles: episode length
     :param action_mode: ``"force2d"``, ``"raw"`` or ``"discrete"``
     :param render_mode: ``None``, ``"human"`` or ``"rgb_array"``
+    :param integration: ``"mpe"`` (the original MPE's velocity-first step, as in the paper) or ``"mpe2"``
+        (mpe2's position-first step); see :mod:`sb3_scic.wrappers.integration`
     """
     _check_common(n_agents, max_cycles, action_mode)
     if not 0.0 <= local_ratio <= 1.0:
@@ -49,7 +58,7 @@ def make_navigation(
         continuous_actions=action_mode != "discrete",
         render_mode=render_mode,
     )
-    return JointParallelEnv(env, action_mode=action_mode)
+    return _with_integration(JointParallelEnv(env, action_mode=action_mode), integration)
 
 
 def make_predator_prey(
@@ -60,6 +69,7 @@ def make_predator_prey(
     max_cycles: int = 25,
     action_mode: str = "force2d",
     render_mode: str | None = None,
+    integration: str = "mpe",
 ) -> JointParallelEnv:
     """
     Partially observed cooperative Predator-Prey: ``n_predators`` learning predators chase one scripted prey.
@@ -72,6 +82,8 @@ def make_predator_prey(
     :param max_cycles: episode length
     :param action_mode: ``"force2d"``, ``"raw"`` or ``"discrete"``
     :param render_mode: ``None``, ``"human"`` or ``"rgb_array"``
+    :param integration: ``"mpe"`` (the original MPE's velocity-first step, as in the paper) or ``"mpe2"``
+        (mpe2's position-first step); see :mod:`sb3_scic.wrappers.integration`
     """
     if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, int) or n_obstacles < 0:
         raise ValueError(f"n_obstacles must be a non-negative integer, got {n_obstacles!r}")
@@ -86,7 +98,7 @@ def make_predator_prey(
         continuous_actions=action_mode != "discrete",
         render_mode=render_mode,
     )
-    return JointParallelEnv(env, fixed_policies={"prey_0": policy}, action_mode=action_mode)
+    return _with_integration(JointParallelEnv(env, fixed_policies={"prey_0": policy}, action_mode=action_mode), integration)
 
 
 def make_line(
@@ -94,6 +106,7 @@ def make_line(
     max_cycles: int = 25,
     action_mode: str = "force2d",
     render_mode: str | None = None,
+    integration: str = "mpe",
 ) -> JointParallelEnv:
     """
     Cooperative Line: mpe2's ``simple_line_v1``; ``n_agents`` agents spread evenly between two landmarks.
@@ -102,6 +115,8 @@ def make_line(
     :param max_cycles: episode length
     :param action_mode: ``"force2d"``, ``"raw"`` or ``"discrete"``
     :param render_mode: ``None``, ``"human"`` or ``"rgb_array"``
+    :param integration: ``"mpe"`` (the original MPE's velocity-first step, as in the paper) or ``"mpe2"``
+        (mpe2's position-first step); see :mod:`sb3_scic.wrappers.integration`
     """
     _check_common(n_agents, max_cycles, action_mode, min_agents=2)
     env = simple_line_v1.parallel_env(
@@ -110,4 +125,4 @@ def make_line(
         continuous_actions=action_mode != "discrete",
         render_mode=render_mode,
     )
-    return JointParallelEnv(env, action_mode=action_mode)
+    return _with_integration(JointParallelEnv(env, action_mode=action_mode), integration)
