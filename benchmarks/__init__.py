@@ -1,0 +1,1 @@
+"""Benchmarks of sb3-scic: learning curves, training throughput, estimator and wrapper speed."""

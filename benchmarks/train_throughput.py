@@ -1,0 +1,171 @@
+"""Training throughput of MADDPG and SCIC-MADDPG, and where the time goes.
+
+For each task, algorithm and schedule the model first fills its replay buffer (``learning_starts``),
+then trains for ``--steps`` environment steps while three timers run: time inside the VecEnv's
+``step`` (the environment), time inside ``train()`` (gradient steps, including SCIC's estimator), and
+the rest (action selection, buffer writes, SB3 bookkeeping). Every configuration runs in the same
+process one after the other, so the ratios compare like with like.
+
+Example::
+
+    python -m benchmarks.train_throughput --envs sb3_scic/Navigation3-v0 sb3_scic/Navigation5-v0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import platform
+import time
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+import sb3_scic  # noqa: F401  (registers the env ids)
+from benchmarks.learning_curves import atomic_write_text
+from sb3_scic import MADDPG, SCICMADDPG
+
+RESULTS = pathlib.Path(__file__).parent / "results"
+
+
+class TimedVecEnv(VecEnvWrapper):
+    """Accumulates the wall time spent in the wrapped VecEnv's step."""
+
+    def __init__(self, venv: VecEnv) -> None:
+        super().__init__(venv)
+        self.step_time = 0.0
+
+    def reset(self) -> Any:
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._t0 = time.perf_counter()
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> Any:
+        out = self.venv.step_wait()
+        self.step_time += time.perf_counter() - self._t0
+        return out
+
+
+def measure(algo: type[MADDPG], env_id: str, steps: int, hyperparams: dict[str, Any], seed: int = 0) -> dict[str, Any]:
+    env = TimedVecEnv(make_vec_env(env_id, n_envs=1, seed=seed))
+    model = algo("MlpPolicy", env, seed=seed, **hyperparams)
+    model.learn(model.learning_starts)  # fill the buffer; not timed
+    train_time = 0.0
+    original_train = model.train
+
+    def timed_train(gradient_steps: int, batch_size: int = 100) -> None:
+        nonlocal train_time
+        t0 = time.perf_counter()
+        original_train(gradient_steps, batch_size)
+        train_time += time.perf_counter() - t0
+
+    model.train = timed_train  # type: ignore[method-assign]
+    env.step_time = 0.0
+    updates_before = model._n_updates
+    t0 = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    total = time.perf_counter() - t0
+    updates = model._n_updates - updates_before
+    return {
+        "algo": algo.__name__,
+        "env": env_id,
+        "train_freq": model.train_freq.frequency,
+        "steps": steps,
+        "gradient_steps": updates,
+        "wall_s": total,
+        "env_steps_per_s": steps / total,
+        "gradient_steps_per_s": updates / total,
+        "env_fraction": env.step_time / total,
+        "train_fraction": train_time / total,
+        "other_fraction": 1 - (env.step_time + train_time) / total,
+        "train_ms_per_gradient_step": 1000 * train_time / max(updates, 1),
+    }
+
+
+def raw_env_steps_per_s(env_id: str, steps: int = 5000, seed: int = 0) -> float:
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    env.reset(seed=seed)
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
+    t0 = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def plot(rows: list[dict[str, Any]], path: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [f"{r['algo']}\n{r['env'].split('/')[-1]}\ntf={r['train_freq']}" for r in rows]
+    fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(rows)), 4))
+    bottom = np.zeros(len(rows))
+    for key, color in (("env_fraction", "tab:green"), ("train_fraction", "tab:red"), ("other_fraction", "tab:gray")):
+        seconds_per_kstep = np.array([1000 * r[key] / r["env_steps_per_s"] for r in rows])
+        ax.bar(labels, seconds_per_kstep, bottom=bottom, color=color, label=key.replace("_fraction", ""))
+        bottom += seconds_per_kstep
+    ax.set_ylabel("seconds per 1000 env steps")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=["sb3_scic/Navigation3-v0", "sb3_scic/Navigation5-v0"])
+    parser.add_argument("--algos", nargs="+", default=["maddpg", "scic_maddpg"], choices=["maddpg", "scic_maddpg"])
+    parser.add_argument("--steps", type=int, default=20_000, help="timed env steps at the default schedule")
+    parser.add_argument("--steps-train-freq-1", type=int, default=1_000, help="timed env steps at train_freq=1 (0: skip)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--hyperparams", type=json.loads, default={}, help="JSON dict applied to every run")
+    parser.add_argument("--out", type=pathlib.Path, default=RESULTS / "train_throughput")
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    algos = {"maddpg": MADDPG, "scic_maddpg": SCICMADDPG}
+
+    rows = []
+    for env_id in args.envs:
+        raw = raw_env_steps_per_s(env_id)
+        schedules = [(args.steps, {})]
+        if args.steps_train_freq_1 > 0:
+            schedules.append((args.steps_train_freq_1, {"train_freq": 1}))
+        for steps, schedule in schedules:
+            for name in args.algos:
+                row = measure(algos[name], env_id, steps, {**args.hyperparams, **schedule})
+                row["wrapped_env_alone_steps_per_s"] = raw
+                rows.append(row)
+                print(
+                    f"{row['algo']:>10} {env_id:<26} train_freq={row['train_freq']:<4} "
+                    f"{row['env_steps_per_s']:8.0f} env steps/s {row['gradient_steps_per_s']:7.1f} grad steps/s "
+                    f"env {row['env_fraction']:.0%} train {row['train_fraction']:.0%} other {row['other_fraction']:.0%} "
+                    f"({row['train_ms_per_gradient_step']:.1f} ms/update)"
+                )
+    for env_id in args.envs:
+        for freq in sorted({r["train_freq"] for r in rows}):
+            pair = {r["algo"]: r for r in rows if r["env"] == env_id and r["train_freq"] == freq}
+            if {"MADDPG", "SCICMADDPG"} <= pair.keys():
+                ratio = pair["MADDPG"]["env_steps_per_s"] / pair["SCICMADDPG"]["env_steps_per_s"]
+                print(f"SCIC / MADDPG wall time per env step on {env_id}, train_freq={freq}: {ratio:.2f}x")
+    result = {
+        "machine": {"processor": platform.processor() or platform.machine(), "torch_threads": args.threads,
+                    "torch": th.__version__},
+        "rows": rows,
+    }
+    atomic_write_text(args.out.with_suffix(".json"), json.dumps(result, indent=2))
+    plot(rows, args.out.with_suffix(".png"))
+
+
+if __name__ == "__main__":
+    main()
