@@ -155,3 +155,14 @@ def test_bad_arguments_are_rejected() -> None:
         MADDPG("MlpPolicy", SumToTargetGame(), others_actions="sampled")
     with pytest.raises(ValueError, match="max_grad_norm"):
         MADDPG("MlpPolicy", SumToTargetGame(), max_grad_norm=0.0)
+
+
+def test_action_noise_of_the_wrong_shape_is_rejected() -> None:
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    with pytest.raises(ValueError, match=r"action_noise has shape \(2,\), expected the joint action shape \(2, 1\)"):
+        MADDPG("MlpPolicy", SumToTargetGame(), action_noise=NormalActionNoise(np.zeros(2), np.ones(2)))
+    with pytest.raises(ValueError, match="only applies to Box"):
+        MADDPG("MlpPolicy", MatchingGame(), action_noise=NormalActionNoise(np.zeros(2), np.ones(2)))
+    model = MADDPG("MlpPolicy", SumToTargetGame(), action_noise=NormalActionNoise(np.zeros((2, 1)), np.ones((2, 1))))
+    assert model.action_noise is not None

@@ -179,6 +179,7 @@ class MADDPG(OffPolicyAlgorithm):
         # Aliases as in TD3.
         self.actor = self.policy.actor
         self.critic = self.policy.critic
+        self._check_action_noise_shape()
         if self.action_noise is None and not self.spec.discrete and self.exploration_std > 0:
             shape = self.action_space.shape
             assert shape is not None
@@ -186,6 +187,20 @@ class MADDPG(OffPolicyAlgorithm):
             self.action_noise = VectorizedActionNoise(noise, self.n_envs) if self.n_envs > 1 else noise
         if self.intrinsic_reward is not None:
             self.intrinsic_reward.attach(self)
+
+    def _check_action_noise_shape(self) -> None:
+        """Fail at construction, not at the first noisy step, when the noise does not match the joint action."""
+        if self.action_noise is None:
+            return
+        if self.spec.discrete:
+            raise ValueError("action_noise only applies to Box actions; MultiDiscrete actors explore by sampling")
+        base = getattr(self.action_noise, "base_noise", self.action_noise)
+        mean = getattr(base, "_mu", None)
+        if mean is not None and np.shape(mean) != self.action_space.shape:
+            raise ValueError(
+                f"action_noise has shape {np.shape(mean)}, expected the joint action shape {self.action_space.shape} "
+                "(one noise value per agent and action dimension)"
+            )
 
     def set_intrinsic_reward(self, hook: IntrinsicRewardHook | None) -> None:
         """
