@@ -92,7 +92,7 @@ def test_defaults_follow_the_paper() -> None:
     assert model.train_freq.frequency == 100 and model.gradient_steps == 1 and model.buffer_size == 1_000_000
     assert model.policy.actor.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)
     assert model.policy.critic.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)
-    first = model.policy.actor.mlp.net[0]
+    first = model.policy.actor.mlp.layers[0]
     assert first.weight.shape == (2, 2, 64)  # two agents, 64 hidden units
     # Default Gaussian exploration noise, one draw per agent and action dimension.
     assert model.action_noise is not None and model.action_noise().shape == (2, 1)

@@ -14,7 +14,7 @@ from sb3_scic.maddpg import MADDPG, MultiAgentReplayBufferSamples
 
 def member_forward(mlp: BatchedMLP, member: int, x: th.Tensor) -> th.Tensor:
     """Evaluate one member of a BatchedMLP with plain F.linear calls (no batching)."""
-    linears = [m for m in mlp.net if hasattr(m, "weight")]
+    linears = [m for m in mlp.layers if hasattr(m, "weight")]
     for k, layer in enumerate(linears):
         x = F.linear(x, layer.weight[member].T, layer.bias[member, 0])
         if k < len(linears) - 1:
@@ -88,7 +88,7 @@ def test_actor_gradient_reaches_only_own_actor() -> None:
     per_critic = eye * own.unsqueeze(0) + (1 - eye) * batch.actions.unsqueeze(0)
     q = model.policy.critic.forward_per_critic(obs, per_critic)
     (-q[:, 1].mean()).backward()  # only critic 1's objective
-    grads = model.policy.actor.mlp.net[0].weight.grad
+    grads = model.policy.actor.mlp.layers[0].weight.grad
     assert grads is not None
     assert th.all(grads[0] == 0) and grads[1].abs().sum() > 0
 

@@ -1,0 +1,110 @@
+"""Closed-form mutual information of a Gaussian forward model under a Monte-Carlo action mixture.
+
+With candidate actions ``a_1..a_K`` drawn from the intervention distribution and Gaussian predictions
+``N_k = p(s' | s, a_k)``, the marginal is the mixture ``g = (1/K) sum_k N_k`` and
+
+    I(S'; A | S = s) ~= (1/K) sum_k KL(N_k || g).
+
+The KL from a Gaussian to a Gaussian mixture has no closed form; we use the approximation of
+Durrieu, Thiran and Kelly (2012), "Lower and upper bounds for approximation of the Kullback-Leibler
+divergence between Gaussian mixture models": the mean of their variational upper bound and their
+product-of-Gaussians lower bound. With ``f = N_k`` (a single component) they read
+
+    upper:  U_k = log z_kk + H(N_k) - log (1/K) sum_l exp(-KL(N_k || N_l))
+    lower:  L_k =          - H(N_k) - log (1/K) sum_l t_kl
+
+where ``t_kl = N(mu_k; mu_l, Sigma_k + Sigma_l)`` is the overlap integral of ``N_k`` and ``N_l`` and
+``z_kk = t_kk``. Both bound the self term ``E_f[log f]`` as well as the cross term, and in the mean
+those bounds are what make the approximation exact in both limits (identical components: 0; far
+apart: ``log K``). In particular a target dimension on which all components agree contributes
+exactly nothing, whatever its size. (Using the exact self term ``-H(N_k)`` instead would shift the
+lower bound by ``0.5 log(2 / e)`` per such dimension and bias the estimate far below zero for
+high-dimensional targets.)
+
+The mean of the bounds is an approximation, not a bound: between the limits, for strongly
+overlapping components in one dimension, it over-estimates by up to a few tens of percent.
+Both bounds use only pairwise Gaussian quantities, so the estimate is deterministic given the
+forward model's predictions.
+"""
+
+import math
+
+import torch as th
+
+from sb3_scic.influence.numerics import logsumexp
+
+# Elements of the largest temporary, the (g, K, K, D) tensor of the overlap term, per chunk: small
+# enough to stay in cache on CPU (large temporaries cost more in page faults than in arithmetic),
+# large on accelerators (where kernel launches dominate).
+_CHUNK_ELEMENTS = {"cpu": 1 << 18, "accelerator": 1 << 27}
+
+
+def pairwise_gaussian_kl(mean: th.Tensor, var: th.Tensor) -> th.Tensor:
+    """
+    ``KL(N_k || N_l)`` between all components of diagonal Gaussians, with two batched matmuls.
+
+    :param mean: Means ``(G, K, D)``.
+    :param var: Variances ``(G, K, D)``.
+    :return: ``(G, K, K)`` with ``[g, k, l] = KL(N(mean[g, k], var[g, k]) || N(mean[g, l], var[g, l]))``.
+    """
+    # Expanding (mu_k - mu_l)^2 / v_l turns the K x K x D tensor into matmuls; centring the means
+    # (KL is translation invariant) keeps the cancellation in the expansion small.
+    mean = mean - mean.mean(dim=-2, keepdim=True)
+    inv_var = var.reciprocal()
+    log_det = var.log().sum(dim=-1)
+    cross = th.bmm(var + mean.square(), inv_var.transpose(1, 2)) - 2.0 * th.bmm(mean, (mean * inv_var).transpose(1, 2))
+    quadratic_l = (mean.square() * inv_var).sum(dim=-1)
+    pair_kl = 0.5 * (log_det.unsqueeze(1) - log_det.unsqueeze(2) + cross + quadratic_l.unsqueeze(1) - mean.shape[-1])
+    pair_kl.diagonal(dim1=-2, dim2=-1).zero_()
+    return pair_kl.clamp(min=0.0)
+
+
+def pairwise_log_overlap(mean: th.Tensor, var: th.Tensor) -> th.Tensor:
+    """
+    ``log N(mu_k; mu_l, Sigma_k + Sigma_l)``, the log of the overlap integral of every pair of components.
+
+    :param mean: Means ``(G, K, D)``.
+    :param var: Variances ``(G, K, D)``.
+    :return: ``(G, K, K)`` log overlaps.
+    """
+    # Sigma_k + Sigma_l does not factorise, so this one needs the (G, K, K, D) tensor; in-place ops
+    # keep it to two allocations.
+    var_sum = var.unsqueeze(2) + var.unsqueeze(1)
+    terms = (mean.unsqueeze(2) - mean.unsqueeze(1)).square_().div_(var_sum)
+    terms.add_(var_sum.log_())
+    return -0.5 * (terms.sum(dim=-1) + mean.shape[-1] * math.log(2.0 * math.pi))
+
+
+def _mixture_mutual_information(mean: th.Tensor, var: th.Tensor) -> th.Tensor:
+    log_k = math.log(mean.shape[-2])
+    # log z_kk = log N(mu_k; mu_k, 2 Sigma_k), the self-overlap.
+    log_self_overlap = -0.5 * (th.log(4.0 * math.pi * var)).sum(dim=-1)
+    upper = log_self_overlap - (logsumexp(-pairwise_gaussian_kl(mean, var), dim=-1) - log_k)
+    lower = -(logsumexp(pairwise_log_overlap(mean, var), dim=-1) - log_k)
+    # The entropy terms of the two bounds (+H and -H) cancel in the mean.
+    return (0.5 * (upper + lower)).mean(dim=-1)
+
+
+def gaussian_mixture_mutual_information(mean: th.Tensor, var: th.Tensor) -> th.Tensor:
+    """
+    ``(1/K) sum_k KL(N_k || (1/K) sum_l N_l)`` for diagonal Gaussians, with the Durrieu et al. (2012) approximation.
+
+    :param mean: Component means ``(..., K, D)``.
+    :param var: Component variances ``(..., K, D)`` (positive).
+    :return: The estimate for every leading index, ``(...)``, clipped at 0 from below (the lower
+        bound can be negative; the mutual information cannot). It never exceeds ``log K``.
+    """
+    if mean.shape != var.shape or mean.dim() < 2:
+        raise ValueError(f"mean and var must share a shape (..., K, D), got {tuple(mean.shape)} and {tuple(var.shape)}")
+    leading = mean.shape[:-2]
+    n_components, dim = mean.shape[-2:]
+    flat_mean = mean.reshape(-1, n_components, dim).float()
+    flat_var = var.reshape(-1, n_components, dim).float()
+    budget = _CHUNK_ELEMENTS["cpu" if mean.device.type == "cpu" else "accelerator"]
+    rows = max(1, budget // (n_components * n_components * dim))
+    parts = [
+        _mixture_mutual_information(flat_mean[start : start + rows], flat_var[start : start + rows])
+        for start in range(0, flat_mean.shape[0], rows)
+    ]
+    estimate = th.cat(parts) if parts else flat_mean.new_zeros(0)
+    return estimate.clamp(min=0.0).reshape(leading)
