@@ -191,7 +191,9 @@ class PairwiseGaussianForwardModel(nn.Module):
         # In place on the fresh action projection: saves one (M, B, K, width) allocation.
         hidden = self.action_layer(pair_actions).add_(self.state_layer(pair_obs).unsqueeze(2))
         out = self.trunk(self.activation(hidden))
-        mean, raw_var = out.split(self.target_dim, dim=-1)
+        # Contiguous halves: elementwise kernels on a strided last dimension (a split view) lose
+        # vectorisation, and softplus becomes ten times slower than the matmuls around it.
+        mean, raw_var = (part.contiguous() for part in out.split(self.target_dim, dim=-1))
         var = (F.softplus(raw_var) + self.min_var).clamp(max=self.max_var)
         return mean, var
 

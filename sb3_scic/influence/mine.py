@@ -90,9 +90,13 @@ class PairwiseStatisticsNetwork(nn.Module):
         action_part = self.action_layer(pair_actions)
         target_part = self.target_layer(pair_targets)
         base = action_part.add_(state_part)
-        hidden = th.cat([base + target_part, base + target_part.roll(shift, dims=2)], dim=2)
-        t_values = self.trunk(self.activation(hidden)).squeeze(-1)
-        return t_values[:, :, :n_samples], t_values[:, :, n_samples:]
+        # Fresh tensors updated in place (the in-place inputs are not needed by autograd): one
+        # allocation per hidden tensor, and no concatenation of joint and marginal samples.
+        joint_hidden = target_part + base
+        marginal_hidden = target_part.roll(shift, dims=2).add_(base)
+        t_joint = self.trunk(self.activation(joint_hidden)).squeeze(-1)
+        t_marginal = self.trunk(self.activation(marginal_hidden)).squeeze(-1)
+        return t_joint, t_marginal
 
 
 def corrected_dv_loss(t_joint: th.Tensor, t_marginal: th.Tensor, log_denominator: th.Tensor) -> th.Tensor:
