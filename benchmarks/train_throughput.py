@@ -3,7 +3,10 @@
 For each task, algorithm and schedule the model first fills its replay buffer (``learning_starts``),
 then trains for ``--steps`` environment steps while three timers run: time inside the VecEnv's
 ``step`` (the environment), time inside ``train()`` (gradient steps, including SCIC's estimator), and
-the rest (action selection, buffer writes, SB3 bookkeeping). Every configuration runs in the same
+the rest (action selection, buffer writes, SB3 bookkeeping). At the default schedule the timed window
+starts after ``--burn-in`` untimed training steps, so that SCIC's per-transition score cache is in its
+steady state (each new transition scored about once); at ``train_freq=1`` there is no burn-in, so those
+SCIC figures include scoring the warm-up transitions. Every configuration runs in the same
 process one after the other, so the ratios compare like with like.
 
 Example::
@@ -52,10 +55,14 @@ class TimedVecEnv(VecEnvWrapper):
         return out
 
 
-def measure(algo: type[MADDPG], env_id: str, steps: int, hyperparams: dict[str, Any], seed: int = 0) -> dict[str, Any]:
+def measure(
+    algo: type[MADDPG], env_id: str, steps: int, hyperparams: dict[str, Any], burn_in: int = 0, seed: int = 0
+) -> dict[str, Any]:
     env = TimedVecEnv(make_vec_env(env_id, n_envs=1, seed=seed))
     model = algo("MlpPolicy", env, seed=seed, **hyperparams)
-    model.learn(model.learning_starts)  # fill the buffer; not timed
+    # Fill the buffer, then train untimed for burn_in steps: right after the warm-up every sampled
+    # transition is new to SCIC's score cache, a one-off cost that is not the steady state.
+    model.learn(model.learning_starts + burn_in)
     train_time = 0.0
     original_train = model.train
 
@@ -128,6 +135,7 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=["maddpg", "scic_maddpg"], choices=["maddpg", "scic_maddpg"])
     parser.add_argument("--steps", type=int, default=20_000, help="timed env steps at the default schedule")
     parser.add_argument("--steps-train-freq-1", type=int, default=1_000, help="timed env steps at train_freq=1 (0: skip)")
+    parser.add_argument("--burn-in", type=int, default=20_000, help="untimed training steps before timing (default schedule)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--hyperparams", type=json.loads, default={}, help="JSON dict applied to every run")
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS / "train_throughput")
@@ -138,12 +146,13 @@ def main() -> None:
     rows = []
     for env_id in args.envs:
         raw = raw_env_steps_per_s(env_id)
-        schedules = [(args.steps, {})]
+        schedules: list[tuple[int, int, dict[str, Any]]] = [(args.steps, args.burn_in, {})]
         if args.steps_train_freq_1 > 0:
-            schedules.append((args.steps_train_freq_1, {"train_freq": 1}))
-        for steps, schedule in schedules:
+            schedules.append((args.steps_train_freq_1, 0, {"train_freq": 1}))
+        for steps, burn_in, schedule in schedules:
             for name in args.algos:
-                row = measure(algos[name], env_id, steps, {**args.hyperparams, **schedule})
+                row = measure(algos[name], env_id, steps, {**args.hyperparams, **schedule}, burn_in=burn_in)
+                row["burn_in_steps"] = burn_in
                 row["wrapped_env_alone_steps_per_s"] = raw
                 rows.append(row)
                 print(

@@ -74,7 +74,7 @@ class SCICMADDPG(MADDPG):
         estimator_updates_per_step: int = 1,
         bonus_warmup_steps: int = 0,
         bonus_clip: float | None = None,
-        max_staleness: int = 1000,
+        max_staleness: int = 10_000,
         significance_threshold: float = 0.1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,

@@ -16,6 +16,12 @@ if TYPE_CHECKING:
     from sb3_scic.maddpg.maddpg import MADDPG
 
 
+# States per gradient step on which the MINE statistics networks are trained (each with K candidates, so
+# 32 * 64 joint samples per pair). Training T is the largest cost of SCIC; at 32 states SCIC-MADDPG stays
+# near 2x MADDPG's wall time per env step at N = 3 (benchmarks/train_throughput.py).
+DEFAULT_MINE_BATCH_SIZE = 32
+
+
 class SCICIntrinsicReward(IntrinsicRewardHook):
     """
     Situation-dependent causal influence as a per-agent bonus (SCIC, Du et al., AAAI 2024).
@@ -33,13 +39,17 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
     :param estimator: ``"mine"`` (the paper) or ``"gaussian_kl"``
     :param intervention: ``"uniform"`` (the paper) or ``"buffer"`` (the "SCIC w/o intervention" ablation,
         candidates taken from the sampled batch's stored actions)
-    :param estimator_kwargs: further keyword arguments of :class:`CausalInfluenceEstimator`
+    :param estimator_kwargs: further keyword arguments of :class:`CausalInfluenceEstimator`; unless given
+        there, ``mine_batch_size`` is :data:`DEFAULT_MINE_BATCH_SIZE`
     :param estimator_updates_per_step: estimator training steps per gradient step of the host
         (the first on the host's batch, the others on fresh samples)
     :param bonus_warmup_steps: environment steps before the bonus is added (the estimator trains meanwhile)
     :param bonus_clip: clip each agent's bonus (after alpha) to ``[0, bonus_clip]``; ``None``: no clipping
     :param max_staleness: largest age, in estimator updates, of a cached score that is reused;
-        0 rescores every sampled transition with the current models
+        0 rescores every sampled transition with the current models. Keeping scores at most S updates old
+        costs about ``buffer size / S`` rescorings per update once the buffer is older than S updates, on
+        top of scoring each new transition once; the default (10,000 updates, 1M env steps at the default
+        schedule) keeps the cost near one scoring per stored transition, ``scic/score_age_mean`` logs the age
     :param significance_threshold: CI (in nats) above which a state counts as "significant" for a pair,
         for the logged share of significant states
     :param seed: seed of the estimator (defaults to the host's seed)
@@ -55,7 +65,7 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
         estimator_updates_per_step: int = 1,
         bonus_warmup_steps: int = 0,
         bonus_clip: float | None = None,
-        max_staleness: int = 1000,
+        max_staleness: int = 10_000,
         significance_threshold: float = 0.1,
         seed: int | None = None,
     ) -> None:
@@ -73,7 +83,7 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
         self.n_samples = n_samples
         self.estimator_name = estimator
         self.intervention = intervention
-        self.estimator_kwargs = dict(estimator_kwargs or {})
+        self.estimator_kwargs = {"mine_batch_size": DEFAULT_MINE_BATCH_SIZE, **(estimator_kwargs or {})}
         self.estimator_updates_per_step = estimator_updates_per_step
         self.bonus_warmup_steps = bonus_warmup_steps
         self.bonus_clip = bonus_clip
