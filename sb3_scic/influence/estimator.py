@@ -16,7 +16,10 @@ therefore shows up first in ``j``'s *observation of* agent ``i``: at ``t + 1`` o
 observes ``i``'s velocity (if the scenario shows it), and at ``t + 2`` in ``i``'s relative position.
 That is why the target is configurable (``target_slice`` selects part of agent ``j``'s next
 observation) and why the host decides what ``next_obs`` is (it may pass a later observation); nothing
-here assumes MPE, or anything about what the observation dimensions mean.
+here assumes MPE, or anything about what the observation dimensions mean. The tasks of
+``sb3_scic.wrappers`` default to the original MPE order instead (``integration="mpe"``: forces first,
+then the move), under which agent ``i``'s action already moves it at ``t + 1`` and the one-step target
+carries the signal, as in the paper; ``integration="mpe2"`` restores mpe2's order described above.
 """
 
 import math
