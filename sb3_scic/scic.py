@@ -94,8 +94,6 @@ class SCICMADDPG(MADDPG):
         self.bonus_clip = bonus_clip
         self.max_staleness = max_staleness
         self.significance_threshold = significance_threshold
-        # Built now so that bad SCIC arguments fail before any network is created.
-        hook = self._make_hook(seed)
         super().__init__(
             policy,
             env,
@@ -115,7 +113,8 @@ class SCICMADDPG(MADDPG):
             max_grad_norm=max_grad_norm,
             others_actions=others_actions,
             actor_regularization=actor_regularization,
-            intrinsic_reward=hook,
+            # Built in _setup_model (before any network), from the attributes set above.
+            intrinsic_reward=None,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -141,8 +140,8 @@ class SCICMADDPG(MADDPG):
         )
 
     def _setup_model(self) -> None:
-        # SB3's load() restores the attributes and calls _setup_model() without going through __init__'s
-        # hook, so the hook is (re)built here from the saved SCIC settings.
+        # The hook is built here rather than in __init__ because SB3's load() restores the attributes and
+        # then calls _setup_model(); bad SCIC arguments still fail before any network is created.
         self.intrinsic_reward = self._make_hook(self.seed)
         super()._setup_model()
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import torch as th
 
 from sb3_scic.influence import CausalInfluenceEstimator
@@ -194,16 +193,3 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
             for j in range(n):
                 if i != j:
                     model.logger.record(f"scic/ci_{i}_{j}", float(matrix[i, j]))
-
-    def influence_matrix(self, observations: np.ndarray | th.Tensor) -> np.ndarray:
-        """
-        Causal influence ``CI^{ij}`` of the current estimator for observations ``(B, N, obs_dim)``.
-
-        :return: ``(B, N, N)`` numpy array, zero diagonal
-        """
-        assert self.estimator is not None, "attach() the hook to a model first"
-        obs = th.as_tensor(np.asarray(observations, dtype=np.float32), device=self.estimator.device)
-        if self.intervention == "buffer":
-            raise ValueError("influence_matrix needs an action pool with intervention='buffer'; use estimator.influence")
-        with th.no_grad():
-            return self.estimator.influence(obs).cpu().numpy()
