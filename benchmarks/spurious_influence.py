@@ -3,8 +3,8 @@ Spurious influence on the tasks' own data: how much ``CI^{ij}`` the estimator re
 
 Transitions are collected from ``sb3_scic/PredatorPrey3-v0`` and ``sb3_scic/Line3-v0`` with uniform actions in
 ``[-1, 1]`` (the joint env truncates every 25 steps; the transition into the truncated state is kept and the
-next one starts from the reset). For every estimator, with its defaults and ``mine_batch_size=32`` as SCIC
-builds it, three estimators are trained for ``--steps`` updates of ``--batch-size`` transitions drawn
+next one starts from the reset). For every estimator, with its defaults and ``mine_batch_size`` as SCIC builds
+it (``DEFAULT_MINE_BATCH_SIZE``), three estimators are trained for ``--steps`` updates of ``--batch-size`` transitions drawn
 uniformly from ``--transitions`` transitions:
 
 - PredatorPrey3 with the recorded actions;
@@ -52,7 +52,7 @@ import torch as th
 import sb3_scic  # noqa: F401  (registers the env ids)
 from benchmarks.learning_curves import atomic_write_text
 from sb3_scic.influence import CausalInfluenceEstimator
-from sb3_scic.influence.mine import donsker_varadhan_bound
+from sb3_scic.intrinsic.scic import DEFAULT_MINE_BATCH_SIZE
 
 PREDATOR_PREY = "sb3_scic/PredatorPrey3-v0"
 LINE = "sb3_scic/Line3-v0"
@@ -60,8 +60,8 @@ RESULTS_DIR = pathlib.Path(__file__).resolve().parent / "results" / "spurious_in
 # A predator's observation: [self_vel (2), self_pos (2), landmark_rel_pos (2 x 2), other_agent_rel_pos
 # (3 x 2: the other predators in order, then the prey), prey_vel (2)] (sb3_scic.wrappers.predator_prey).
 _OTHER_AGENTS_START = 8
-# SCIC builds its estimator with this MINE batch (sb3_scic.intrinsic.scic.DEFAULT_MINE_BATCH_SIZE).
-SCIC_MINE_BATCH_SIZE = 32
+# SCIC builds its estimator with this MINE batch.
+SCIC_MINE_BATCH_SIZE = DEFAULT_MINE_BATCH_SIZE
 
 
 def collect_transitions(env_id: str, n_transitions: int, seed: int) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -298,13 +298,9 @@ def diagnose(seed: int, batch_size: int) -> dict[str, Any]:
     pp_train, pp_test = collect_transitions(PREDATOR_PREY, 20_000, seed), collect_transitions(PREDATOR_PREY, 1000, seed + 1000)
     noise = th.rand(pp_train[1].shape, generator=th.Generator().manual_seed(seed + 1)) * 2 - 1
     mine = train("mine", (pp_train[0], noise, pp_train[2]), 2000, batch_size, seed)
-    model = mine.forward_model
-    assert mine.statistics_network is not None
-    with th.no_grad():
-        pair_obs = model.by_source(model.normalize_obs(pp_test[0]))
-        pair_actions = model.by_source(mine.sample_candidate_actions(pp_test[0].shape[0]))
-        samples = mine._sample_targets(model(pair_obs, pair_actions))
-        bound = donsker_varadhan_bound(*mine.statistics_network(pair_obs, pair_actions, samples, 1), dim=-1)
+    off_diagonal = ~th.eye(pp_test[0].shape[1], dtype=th.bool)
+    # One draw of candidates and samples, read with and without the clamp.
+    bound = mine.influence(pp_test[0])[:, off_diagonal]
     clamp = {"unclamped_mean": bound.mean().item(), "clamped_mean": bound.clamp(min=0.0).mean().item()}
     print(f"  MINE on PP3 noise actions: unclamped {clamp['unclamped_mean']:.2e}, clamped {clamp['clamped_mean']:.2e}")
     return {"line_gaussian_kl": rows, "mine_clamp_pp_noise": clamp}

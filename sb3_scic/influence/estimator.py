@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from torch import nn
+from torch.nn import functional as F
 
 from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel, Prediction
 from sb3_scic.influence.gaussian_kl import gaussian_mixture_mutual_information
@@ -41,6 +42,9 @@ _CHUNK_ELEMENTS = {"cpu": 1 << 19, "accelerator": 1 << 27}
 
 # Tolerance on the [-1, 1] action bounds and on one-hot sums (float32 round-off from the host).
 _ACTION_TOLERANCE = 1e-4
+# Residual features of the statistics networks are clipped to [-10, 10]: beyond that a target is simply
+# implausible under the prediction, and unbounded inputs would make the first layer diverge.
+_RESIDUAL_CLIP = 10.0
 
 
 def _resolve_device(device: th.device | str) -> th.device:
@@ -121,6 +125,16 @@ class CausalInfluenceEstimator(nn.Module):
         are trained (each with ``n_samples`` candidates); the whole batch if ``None``.
     :param mine_moving_average_rate: Weight of the current batch in MINE's moving average of the
         denominator ``E[exp T]``.
+    :param statistics_residual_features: The statistics networks also read, for every sample, where its
+        target lies under the forward model's prediction for the sample's own action: the standardised
+        residual of every target dimension and, with ``point_mass_at_zero``, the log-probability of its
+        "is zero" flag (both clipped to ``[-10, 10]``). ``T`` stays a function of ``(s^i, a^i, s'^j)``
+        trained on the Donsker-Varadhan bound; the features only give it the coordinates in which the
+        optimum ``log p(s' | s, a) / p(s' | s)`` is simple. Without them the networks learn an influence
+        that exists in few states far too slowly: on random-action PredatorPrey3 data MINE reported
+        0.006 nats inside the view after 4000 updates, against 0.22 with ``"gaussian_kl"``
+        (``benchmarks/spurious_influence.py``). ``False`` gives the plain statistics network of the
+        paper's MINE.
     :param min_std: Floor of the forward models' standard deviation, in normalised target units. It
         bounds how sharp a prediction can be, hence the influence reported for deterministic dynamics.
     :param max_std: Ceiling of the forward models' standard deviation, in normalised target units.
@@ -161,6 +175,7 @@ class CausalInfluenceEstimator(nn.Module):
         forward_model_batch_size: int | None = None,
         mine_batch_size: int | None = 128,
         mine_moving_average_rate: float = 0.01,
+        statistics_residual_features: bool = True,
         min_std: float = 1e-2,
         max_std: float = 10.0,
         clip_obs: float = 10.0,
@@ -204,6 +219,7 @@ class CausalInfluenceEstimator(nn.Module):
         self.mine_batch_size = mine_batch_size
         self.mine_moving_average_rate = mine_moving_average_rate
         self.chunk_size = chunk_size
+        self.statistics_residual_features = statistics_residual_features
         # The statistics network sees joint and marginal samples at once: twice the candidates.
         widths = [*forward_model_net_arch, *(2 * width for width in statistics_net_arch if estimator == "mine")]
         self._elements_per_state = n_agents * (n_agents - 1) * n_samples * max(widths, default=1)
@@ -236,6 +252,9 @@ class CausalInfluenceEstimator(nn.Module):
                     (2 if point_mass_at_zero else 1) * len(self.target_indices),
                     net_arch=statistics_net_arch,
                     activation_fn=activation_fn,
+                    residual_dim=(2 if point_mass_at_zero else 1) * len(self.target_indices)
+                    if statistics_residual_features
+                    else 0,
                 )
         self.register_buffer("mine_log_moving_average", th.zeros(self.n_pairs))
         self.register_buffer("mine_moving_average_initialized", th.zeros((), dtype=th.bool))
@@ -393,7 +412,8 @@ class CausalInfluenceEstimator(nn.Module):
             mean, var, zero_logit = prediction
             return gaussian_mixture_mutual_information(mean, var, zero_logit, clip_at_zero=clip_at_zero)
         samples = self._sample_targets(prediction)
-        t_joint, t_marginal = self.statistics_network(pair_obs, pair_actions, samples, shift)
+        residuals = self._residual_features(prediction, samples, shift)
+        t_joint, t_marginal = self.statistics_network(pair_obs, pair_actions, samples, shift, residuals)
         bound = donsker_varadhan_bound(t_joint, t_marginal, dim=-1)
         return bound.clamp(min=0.0) if clip_at_zero else bound
 
@@ -434,8 +454,10 @@ class CausalInfluenceEstimator(nn.Module):
             chunk_actions = pair_actions[:, start : start + chunk]
             weight = chunk_obs.shape[1] / batch_size
             with th.no_grad():
-                samples = self._sample_targets(forward_model(chunk_obs, chunk_actions))
-            t_joint, t_marginal = self.statistics_network(chunk_obs, chunk_actions, samples, shift)
+                prediction = forward_model(chunk_obs, chunk_actions)
+                samples = self._sample_targets(prediction)
+                residuals = self._residual_features(prediction, samples, shift)
+            t_joint, t_marginal = self.statistics_network(chunk_obs, chunk_actions, samples, shift, residuals)
             if not initialized and start == 0:
                 # No moving average yet: the first chunk's own denominator stands in for it.
                 log_denominator = log_mean_exp(t_marginal.detach(), dim=(1, 2))
@@ -468,6 +490,34 @@ class CausalInfluenceEstimator(nn.Module):
         uniform = th.rand(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         is_zero = (uniform < th.sigmoid(zero_logit)).to(mean.dtype)
         return th.cat([value.mul_(1.0 - is_zero), is_zero], dim=-1)
+
+    def _residual_features(
+        self, prediction: Prediction, samples: th.Tensor, shift: int
+    ) -> tuple[th.Tensor, th.Tensor] | None:
+        """
+        Where each joint and marginal sample's target lies under the prediction for the sample's action.
+
+        :param prediction: Forward-model prediction for the candidates ``(M, b, K, D)``.
+        :param samples: Targets drawn from it (:meth:`_sample_targets`).
+        :param shift: The marginal samples' shift (see ``PairwiseStatisticsNetwork.forward``).
+        :return: ``None`` without residual features, else the features of the joint and of the marginal
+            samples, each ``(M, b, K, D)`` or, with the atom, ``(M, b, K, 2 D)``.
+        """
+        if not self.statistics_residual_features:
+            return None
+        mean, var, zero_logit = prediction
+        std = var.sqrt()
+
+        def features(targets: th.Tensor) -> th.Tensor:
+            if zero_logit is None:
+                return ((targets - mean) / std).clamp_(-_RESIDUAL_CLIP, _RESIDUAL_CLIP)
+            value, is_zero = targets.split(mean.shape[-1], dim=-1)
+            # A zero target has no Gaussian residual; its flag's log-probability says how likely it was.
+            residual = ((value - mean) / std).mul_(1.0 - is_zero).clamp_(-_RESIDUAL_CLIP, _RESIDUAL_CLIP)
+            flag_log_prob = th.where(is_zero.bool(), F.logsigmoid(zero_logit), F.logsigmoid(-zero_logit))
+            return th.cat([residual, flag_log_prob.clamp_(min=-_RESIDUAL_CLIP)], dim=-1)
+
+        return features(samples), features(samples.roll(shift, dims=2))
 
     def _random_subset(self, batch_size: int, size: int) -> th.Tensor:
         """Indices of ``size`` distinct rows out of ``batch_size``, from the estimator's generator."""

@@ -49,6 +49,9 @@ class PairwiseStatisticsNetwork(nn.Module):
     :param target_dim: Size of the target.
     :param net_arch: Hidden layer sizes (at least one).
     :param activation_fn: Activation function.
+    :param residual_dim: Size of the residual features (see :meth:`forward`), ``0`` for none. With them the
+        first layer also reads, for every sample, the target's standardised residual under the prediction
+        for the sample's own action, ``(s'_d - mean_d(s, a)) / std_d(s, a)``.
     """
 
     def __init__(
@@ -59,20 +62,31 @@ class PairwiseStatisticsNetwork(nn.Module):
         target_dim: int,
         net_arch: Sequence[int] = (64, 64),
         activation_fn: type[nn.Module] = nn.ReLU,
+        residual_dim: int = 0,
     ) -> None:
         super().__init__()
         if len(net_arch) < 1:
             raise ValueError(f"net_arch must have at least one hidden layer, got {list(net_arch)}")
+        if residual_dim < 0:
+            raise ValueError(f"residual_dim must be non-negative, got {residual_dim}")
         width = net_arch[0]
-        fan_in = obs_dim + action_dim + target_dim
+        fan_in = obs_dim + action_dim + target_dim + residual_dim
         self.state_layer = BatchedLinear(n_pairs, obs_dim, width, fan_in=fan_in)
         self.action_layer = BatchedLinear(n_pairs, action_dim, width, bias=False, fan_in=fan_in)
         self.target_layer = BatchedLinear(n_pairs, target_dim, width, bias=False, fan_in=fan_in)
+        self.residual_layer = (
+            BatchedLinear(n_pairs, residual_dim, width, bias=False, fan_in=fan_in) if residual_dim > 0 else None
+        )
         self.activation = make_activation(activation_fn)
         self.trunk = BatchedMLP(n_pairs, width, 1, net_arch[1:], activation_fn)
 
     def forward(
-        self, pair_obs: th.Tensor, pair_actions: th.Tensor, pair_targets: th.Tensor, shift: int
+        self,
+        pair_obs: th.Tensor,
+        pair_actions: th.Tensor,
+        pair_targets: th.Tensor,
+        shift: int,
+        residuals: tuple[th.Tensor, th.Tensor] | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """
         Statistics of joint and marginal samples.
@@ -83,6 +97,9 @@ class PairwiseStatisticsNetwork(nn.Module):
         :param shift: Marginal samples pair candidate ``k`` with the target of candidate
             ``(k - shift) mod K``; any ``0 < shift < K`` is a derangement, so the paired target was
             generated from an independent candidate.
+        :param residuals: Required with ``residual_dim > 0``: the residual features ``(M, B, K, residual_dim)``
+            of the joint samples and of the marginal samples (target ``(k - shift) mod K`` under the
+            prediction for candidate ``k``).
         :return: ``T`` of the joint samples and of the marginal samples, each ``(M, B, K)``.
         """
         n_samples = pair_actions.shape[2]
@@ -96,6 +113,11 @@ class PairwiseStatisticsNetwork(nn.Module):
         # allocation per hidden tensor, and no concatenation of joint and marginal samples.
         joint_hidden = target_part + base
         marginal_hidden = target_part.roll(shift, dims=2).add_(base)
+        if self.residual_layer is not None:
+            if residuals is None:
+                raise ValueError("residuals are required by a statistics network with residual features")
+            joint_hidden.add_(self.residual_layer(residuals[0]))
+            marginal_hidden.add_(self.residual_layer(residuals[1]))
         t_joint = self.trunk(self.activation(joint_hidden)).squeeze(-1)
         t_marginal = self.trunk(self.activation(marginal_hidden)).squeeze(-1)
         return t_joint, t_marginal
