@@ -146,6 +146,7 @@ def train(
     n_steps: int,
     batch_size: int,
     seed: int,
+    context: th.Tensor | None = None,
     **kwargs: Any,
 ) -> CausalInfluenceEstimator:
     """
@@ -156,16 +157,20 @@ def train(
     :param n_steps: number of ``train_step`` calls
     :param batch_size: transitions per call
     :param seed: seed of the estimator and of the batch draws
+    :param context: per-transition context ``(T, C)`` given to ``train_step``; the estimator is then built
+        with ``context_dim=C``
     :param kwargs: further ``CausalInfluenceEstimator`` arguments
     :return: the trained estimator
     """
     obs, actions, next_obs = data
     options = {"mine_batch_size": SCIC_MINE_BATCH_SIZE, "seed": seed, "device": "cpu", **kwargs}
+    if context is not None:
+        options["context_dim"] = context.shape[1]
     estimator = CausalInfluenceEstimator(obs.shape[1], obs.shape[2], actions.shape[2], estimator=estimator_name, **options)
     generator = th.Generator().manual_seed(seed)
     for _ in range(n_steps):
         index = th.randint(len(obs), (batch_size,), generator=generator)
-        estimator.train_step(obs[index], actions[index], next_obs[index])
+        estimator.train_step(obs[index], actions[index], next_obs[index], context=None if context is None else context[index])
     return estimator
 
 

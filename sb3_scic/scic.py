@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 from typing import Any, ClassVar, TypeVar
 
@@ -101,6 +102,37 @@ class SCICMADDPG(MADDPG):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    def set_parameters(
+        self, load_path_or_dict: Any, exact_match: bool = True, device: Any = "auto"
+    ) -> None:
+        if isinstance(load_path_or_dict, dict):
+            self._match_saved_estimator(load_path_or_dict.get("intrinsic_reward.estimator"))
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+
+    def _match_saved_estimator(self, saved: dict[str, Any] | None) -> None:
+        """
+        Rebuild the estimator without the parts that a saved estimator lacks (files of earlier versions).
+
+        Models saved before the statistics networks' residual features and the forward models' behaviour
+        context existed hold neither's weights; they load as they were trained, with the feature off in
+        ``scic`` too, so that saving and loading again keeps it off.
+        """
+        if saved is None or self.intrinsic_reward.estimator is None:
+            return
+        missing = set(self.intrinsic_reward.estimator.state_dict()) - set(saved)
+        estimator_kwargs = dict(self.scic.estimator_kwargs or {})
+        behaviour_context = self.scic.behaviour_context
+        if "statistics_network.residual_layer.weight" in missing:
+            estimator_kwargs["statistics_residual_features"] = False
+        if "forward_model.context_layer.weight" in missing:
+            behaviour_context = False
+            estimator_kwargs.pop("context_dim", None)
+        if estimator_kwargs == (self.scic.estimator_kwargs or {}) and behaviour_context == self.scic.behaviour_context:
+            return  # nothing this method knows is missing: the strict load names what is
+        self.scic = dataclasses.replace(self.scic, estimator_kwargs=estimator_kwargs, behaviour_context=behaviour_context)
+        self.intrinsic_reward = SCICIntrinsicReward(self.scic, seed=self.seed)
+        self.intrinsic_reward.attach(self)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()

@@ -147,6 +147,14 @@ class CausalInfluenceEstimator(nn.Module):
         states at a time (``N (N - 1) * chunk_size * K`` samples per chunk). ``None`` picks it from the
         device: each hidden tensor holds about half a million numbers on CPU (fastest there) and about
         128 million elsewhere.
+    :param context_dim: Size of a per-transition context that the forward models read while they are fitted
+        (``train_step``'s ``context``), ``0`` for none. Influence is always scored at context 0. SCIC gives the
+        age of each transition in the replay buffer, 0 for the newest: a buffer mixes the transitions of many
+        behaviour policies (the random warm-up, then each policy of training), and which one acted shows in
+        agent ``i``'s action and in agent ``j``'s next observation alike. Fitted without it, the forward models
+        read that common cause as an effect of ``a^i``; with it, they are asked for the newest policy's
+        transitions, where ``a^i`` varies given ``s^i`` only by exploration noise. Measured with
+        ``gaussian_kl`` on PredatorPrey3 data of two policies of one run mixed (``benchmarks/behaviour_context.py``).
     :param seed: Seed of the generator used for candidate actions, forward-model samples, MINE
         permutations and subsamples, and of the network initialisation; the global generator if ``None``.
         Moving the estimator to another device restarts the sampling stream from ``seed`` there.
@@ -181,6 +189,7 @@ class CausalInfluenceEstimator(nn.Module):
         clip_obs: float = 10.0,
         point_mass_at_zero: bool = True,
         chunk_size: int | None = None,
+        context_dim: int = 0,
         seed: int | None = None,
         device: th.device | str = "auto",
     ) -> None:
@@ -240,6 +249,7 @@ class CausalInfluenceEstimator(nn.Module):
                 max_std=max_std,
                 clip_obs=clip_obs,
                 point_mass_at_zero=point_mass_at_zero,
+                context_dim=context_dim,
             )
             self.n_pairs = self.forward_model.n_pairs
             self.statistics_network: PairwiseStatisticsNetwork | None = None
@@ -293,6 +303,7 @@ class CausalInfluenceEstimator(nn.Module):
         actions: th.Tensor,
         next_obs: th.Tensor,
         action_pool: th.Tensor | None = None,
+        context: th.Tensor | None = None,
     ) -> dict[str, float]:
         """
         One gradient step of the forward models and, for ``"mine"``, of the statistics networks.
@@ -303,6 +314,8 @@ class CausalInfluenceEstimator(nn.Module):
         :param action_pool: For ``intervention="buffer"``, the actions candidates are drawn from when
             training the statistics networks, ``(P, N, action_dim)`` or ``(P, action_dim)``; defaults to
             ``actions``, itself a sample of the replay buffer. Ignored for ``"uniform"``.
+        :param context: Per-transition context ``(B, context_dim)`` of the forward models (see ``context_dim``);
+            zeros if ``None``. The statistics networks are trained, like influence is scored, at context 0.
         :return: Scalars to log: ``forward_model_nll`` (mean over pairs, summed over target dimensions),
             ``forward_model_mse`` and ``forward_model_std`` (normalised units), and for ``"mine"``
             ``mine_bound`` (pooled Donsker-Varadhan bound, mean over pairs), ``mine_loss`` and
@@ -312,6 +325,8 @@ class CausalInfluenceEstimator(nn.Module):
         batch_size = obs.shape[0]
         actions = self._check_actions(actions, "actions", batch_size)
         next_obs = self._check_obs(next_obs, "next_obs", batch_size)
+        if context is not None:
+            context = self._check_context(context, batch_size)
         if self.intervention == "buffer":
             action_pool = actions if action_pool is None else self._check_action_pool(action_pool)
 
@@ -319,9 +334,11 @@ class CausalInfluenceEstimator(nn.Module):
         forward_model.update_normalization(obs, forward_model.select_target(next_obs))
         if self.forward_model_batch_size is not None and batch_size > self.forward_model_batch_size:
             subset = self._random_subset(batch_size, self.forward_model_batch_size)
-            nll, squared_error, std = forward_model.negative_log_likelihood(obs[subset], actions[subset], next_obs[subset])
+            nll, squared_error, std = forward_model.negative_log_likelihood(
+                obs[subset], actions[subset], next_obs[subset], None if context is None else context[subset]
+            )
         else:
-            nll, squared_error, std = forward_model.negative_log_likelihood(obs, actions, next_obs)
+            nll, squared_error, std = forward_model.negative_log_likelihood(obs, actions, next_obs, context)
         # Pairs have separate parameters: summing keeps each pair's gradient independent of N.
         self.forward_model_optimizer.zero_grad(set_to_none=True)
         nll.sum().backward()
@@ -567,6 +584,15 @@ class CausalInfluenceEstimator(nn.Module):
             raise ValueError(f"{name} has batch size {actions.shape[0]}, but obs has {batch_size}")
         self._check_action_values(actions, name)
         return actions.to(th.float32)
+
+    def _check_context(self, context: Any, batch_size: int) -> th.Tensor:
+        if self.forward_model.context_dim == 0:
+            raise ValueError("context was given, but the estimator was built with context_dim=0")
+        context = self._as_tensor(context, "context")
+        expected = (batch_size, self.forward_model.context_dim)
+        if tuple(context.shape) != expected:
+            raise ValueError(f"context must have shape {expected}, got {tuple(context.shape)}")
+        return context.to(th.float32)
 
     def _check_action_pool(self, action_pool: Any) -> th.Tensor:
         pool = self._as_tensor(action_pool, "action_pool")

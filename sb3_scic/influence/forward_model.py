@@ -82,6 +82,9 @@ class PairwiseGaussianForwardModel(nn.Module):
     :param point_mass_at_zero: Model an atom at exactly zero in every target dimension (see above);
         if false, a plain diagonal Gaussian normalised with the statistics of all values.
     :param epsilon: Added to running variances before taking square roots.
+    :param context_dim: Size of an optional per-transition context read by the first layer next to the state
+        (the same for every pair), ``0`` for none. A missing context counts as zeros, so a model trained with a
+        context predicts for context 0 whenever none is given.
     """
 
     source_agents: th.Tensor
@@ -108,8 +111,11 @@ class PairwiseGaussianForwardModel(nn.Module):
         clip_obs: float = 10.0,
         point_mass_at_zero: bool = True,
         epsilon: float = 1e-8,
+        context_dim: int = 0,
     ) -> None:
         super().__init__()
+        if context_dim < 0:
+            raise ValueError(f"context_dim must be non-negative, got {context_dim}")
         if len(net_arch) < 1:
             raise ValueError(f"net_arch must have at least one hidden layer, got {list(net_arch)}")
         if not 0.0 < min_std < max_std:
@@ -141,10 +147,14 @@ class PairwiseGaussianForwardModel(nn.Module):
 
         width = net_arch[0]
         self.input_dim = 2 * obs_dim if point_mass_at_zero else obs_dim
-        fan_in = self.input_dim + action_dim
+        self.context_dim = context_dim
+        fan_in = self.input_dim + action_dim + context_dim
         self.n_outputs = 3 if point_mass_at_zero else 2
         self.state_layer = BatchedLinear(self.n_pairs, self.input_dim, width, fan_in=fan_in)
         self.action_layer = BatchedLinear(self.n_pairs, action_dim, width, bias=False, fan_in=fan_in)
+        self.context_layer = (
+            BatchedLinear(self.n_pairs, context_dim, width, bias=False, fan_in=fan_in) if context_dim > 0 else None
+        )
         self.activation = make_activation(activation_fn)
         self.trunk = BatchedMLP(self.n_pairs, width, self.n_outputs * self.target_dim, net_arch[1:], activation_fn)
 
@@ -235,17 +245,21 @@ class PairwiseGaussianForwardModel(nn.Module):
         return normalized.to(self.state_layer.weight.dtype)
 
     # --- model ---------------------------------------------------------------------------------------
-    def forward(self, pair_obs: th.Tensor, pair_actions: th.Tensor) -> Prediction:
+    def forward(self, pair_obs: th.Tensor, pair_actions: th.Tensor, context: th.Tensor | None = None) -> Prediction:
         """
         Predict the normalised target of every pair for ``K`` actions per state.
 
         :param pair_obs: Network inputs per pair (from :meth:`normalize_obs`), ``(M, B, input_dim)``.
         :param pair_actions: Source actions per pair, ``(M, B, K, action_dim)``.
+        :param context: Per-transition context ``(B, context_dim)``; ``None`` counts as zeros.
         :return: Mean, variance and "is zero" logit (``None`` without point mass), each
             ``(M, B, K, target_dim)``, in normalised target units.
         """
+        state_part = self.state_layer(pair_obs)
+        if context is not None and self.context_layer is not None:
+            state_part = state_part + self.context_layer(context.expand(self.n_pairs, *context.shape))
         # In place on the fresh action projection: saves one (M, B, K, width) allocation.
-        hidden = self.action_layer(pair_actions).add_(self.state_layer(pair_obs).unsqueeze(2))
+        hidden = self.action_layer(pair_actions).add_(state_part.unsqueeze(2))
         out = self.trunk(self.activation(hidden))
         # Contiguous parts: elementwise kernels on a strided last dimension (a split view) lose
         # vectorisation, and softplus becomes ten times slower than the matmuls around it.
@@ -254,7 +268,7 @@ class PairwiseGaussianForwardModel(nn.Module):
         return Prediction(parts[0], var, parts[2] if self.point_mass_at_zero else None)
 
     def negative_log_likelihood(
-        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor
+        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor, context: th.Tensor | None = None
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """
         Negative log-likelihood of observed transitions, for all pairs.
@@ -265,6 +279,7 @@ class PairwiseGaussianForwardModel(nn.Module):
         :param obs: Raw observations ``(B, N, obs_dim)``.
         :param actions: Actions ``(B, N, action_dim)``.
         :param next_obs: Raw next observations ``(B, N, obs_dim)``.
+        :param context: Per-transition context ``(B, context_dim)``; ``None`` counts as zeros.
         :return: Per pair, each ``(M,)``: the NLL (summed over target dimensions, averaged over the batch),
             and, detached, the squared error of the Gaussian part on non-zero targets and its predicted
             standard deviation in normalised units (averaged over the batch and dimensions).
@@ -273,7 +288,8 @@ class PairwiseGaussianForwardModel(nn.Module):
         pair_actions = self.by_source(actions).unsqueeze(2)
         raw_target = self.by_target(self.select_target(next_obs))
         target = self.by_target(self.normalize_target(self.select_target(next_obs)))
-        mean, var, zero_logit = (part.squeeze(2) if part is not None else None for part in self(pair_obs, pair_actions))
+        prediction = self(pair_obs, pair_actions, context)
+        mean, var, zero_logit = (part.squeeze(2) if part is not None else None for part in prediction)
         assert mean is not None and var is not None
         squared_error = (target - mean).square()
         gaussian_nll = 0.5 * (th.log(var) + squared_error / var + math.log(2.0 * math.pi))

@@ -11,7 +11,7 @@ import torch as th
 
 from sb3_scic.influence import ESTIMATORS, INTERVENTIONS, CausalInfluenceEstimator
 from sb3_scic.influence.amortized import AmortizedInfluence
-from sb3_scic.maddpg.buffers import MultiAgentReplayBufferSamples
+from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
 
 if TYPE_CHECKING:
@@ -90,6 +90,12 @@ class SCICConfig:
         the bonus starts, so that it has learned the scores by then
     :param amortized_kwargs: further keyword arguments of :class:`AmortizedInfluence` (``net_arch``,
         ``learning_rate``, ``memory_size``, ``batch_size``, ``train_steps``)
+    :param behaviour_context: the forward models are fitted with each transition's age in the replay buffer
+        (0 for the newest, 1 for the oldest it holds) as a context, and influence is scored for age 0, the
+        current policy. The buffer mixes the transitions of every behaviour policy since the random warm-up;
+        without the age, which policy acted is a common cause of ``a^i`` and of ``s^j_{t+1}`` that the
+        models read as influence (``context_dim`` of :class:`sb3_scic.influence.CausalInfluenceEstimator`).
+        The paper does not say; ``False`` fits the models on the transitions alone
     :param bonus_clip: clip each agent's bonus (after alpha) to ``[0, bonus_clip]``; ``None``: no clipping
     :param significance_threshold: CI (in nats) above which a state counts as "significant" for a pair,
         for the logged share of significant states
@@ -106,6 +112,7 @@ class SCICConfig:
     amortized_states: int = 12
     amortized_lead_updates: int = 250
     amortized_kwargs: dict[str, Any] | None = None
+    behaviour_context: bool = True
     bonus_clip: float | None = None
     significance_threshold: float = 0.1
 
@@ -139,6 +146,8 @@ class SCICConfig:
         _check_count("amortized_lead_updates", self.amortized_lead_updates, 0)
         if self.amortized_kwargs is not None and not isinstance(self.amortized_kwargs, dict):
             raise ValueError(f"amortized_kwargs must be a dict or None, got {self.amortized_kwargs!r}")
+        if not isinstance(self.behaviour_context, bool):
+            raise ValueError(f"behaviour_context must be True or False, got {self.behaviour_context!r}")
         if self.bonus_clip is not None:
             _check_real("bonus_clip", self.bonus_clip, positive=True)
         _check_real("significance_threshold", self.significance_threshold, positive=False)
@@ -208,6 +217,7 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
             **{
                 "forward_model_batch_size": DEFAULT_FORWARD_MODEL_BATCH_SIZE,
                 "mine_batch_size": DEFAULT_MINE_BATCH_SIZE,
+                "context_dim": 1 if config.behaviour_context else 0,
                 **(config.estimator_kwargs or {}),
             },
         )
@@ -254,12 +264,17 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
         actions = model.policy.critic_actions(replay_data.actions)
         logs: dict[str, float] = {}
         for k in range(config.estimator_updates_per_step):
-            if k == 0:
-                obs, acts, next_obs = replay_data.observations, actions, replay_data.next_observations
-            else:
-                extra = model.replay_buffer.sample(replay_data.observations.shape[0], env=model._vec_normalize_env)
-                obs, acts, next_obs = extra.observations, model.policy.critic_actions(extra.actions), extra.next_observations
-            logs = self.estimator.train_step(obs, acts, next_obs, action_pool=acts if buffer_pool else None)
+            batch = replay_data
+            if k > 0:
+                batch = model.replay_buffer.sample(replay_data.observations.shape[0], env=model._vec_normalize_env)
+            acts = actions if k == 0 else model.policy.critic_actions(batch.actions)
+            logs = self.estimator.train_step(
+                batch.observations,
+                acts,
+                batch.next_observations,
+                action_pool=acts if buffer_pool else None,
+                context=self._behaviour_context(batch, model),
+            )
             self.estimator_updates += 1
         for key, value in logs.items():
             model.logger.record(f"scic/{key}", value)
@@ -284,6 +299,22 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
         if config.bonus_clip is not None:
             bonus = bonus.clamp(0.0, config.bonus_clip)
         return bonus
+
+    def _behaviour_context(self, batch: MultiAgentReplayBufferSamples, model: MADDPG) -> th.Tensor | None:
+        """Age of each transition in the buffer, ``(B, 1)``: 0 for the newest, 1 for the oldest it holds."""
+        assert self.estimator is not None
+        if self.estimator.forward_model.context_dim == 0:
+            return None
+        buffer = model.replay_buffer
+        if not isinstance(buffer, MultiAgentReplayBuffer):
+            raise ValueError(
+                f"behaviour_context needs the model's MultiAgentReplayBuffer (it records when each slot was "
+                f"written), got {type(buffer).__name__}; pass behaviour_context=False"
+            )
+        inserted = buffer.insertion_of(batch.indices.cpu().numpy())
+        span = max(1, min(buffer.n_added, buffer.buffer_size) - 1)
+        age = (buffer.n_added - 1 - inserted) / span
+        return th.as_tensor(age, dtype=th.float32, device=self.estimator.device).unsqueeze(1)
 
     def _train_amortizer(self, obs: th.Tensor, action_pool: th.Tensor | None, model: MADDPG) -> None:
         """Score a subsample with the current estimator, check the network against it, then train on it."""
