@@ -230,7 +230,8 @@ def main() -> None:
     parser.add_argument("--hyperparams", type=json.loads, default={}, help="JSON dict applied to every run")
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS / "train_throughput")
     parser.add_argument("--profile", action="store_true",
-                        help="also profile SCIC-MADDPG's timed window (cProfile) and write <out>_profile_<task>.txt")
+                        help="profile SCIC-MADDPG's timed window (cProfile) and write <out>_profile_<task>.txt only: "
+                             "the profiler slows what it measures, so the timings are not written")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     # The paper's schedule: one update of batch 1024 per 25-step episode.
@@ -272,6 +273,8 @@ def main() -> None:
         "schedule": {**schedule, "train_freq": "1 episode", "steps": args.steps, "burn_in": args.burn_in},
         "rows": rows,
     }
+    if args.profile:
+        return  # profiled timings would overwrite the real ones
     atomic_write_text(args.out.with_suffix(".json"), json.dumps(result, indent=2))
     plot(rows, args.out.with_suffix(".png"))
 
