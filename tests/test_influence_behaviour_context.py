@@ -84,6 +84,7 @@ def test_scic_gives_each_transition_its_age_in_the_buffer() -> None:
     batch = buffer._get_samples(np.array([0, 99, 199]))
     age = model.intrinsic_reward._behaviour_context(batch, model)
     assert age is not None
+    # Ages in env steps (199, 100 and 0 steps ago) over the oldest one held.
     th.testing.assert_close(age.squeeze(1), th.tensor([1.0, 100 / 199, 0.0]))
     off = SCICMADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", behaviour_context=False, n_samples=8, **FAST)
     assert off.intrinsic_reward.estimator.forward_model.context_dim == 0
