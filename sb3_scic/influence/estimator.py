@@ -131,9 +131,9 @@ class CausalInfluenceEstimator(nn.Module):
         "is zero" flag (both clipped to ``[-10, 10]``). ``T`` stays a function of ``(s^i, a^i, s'^j)``
         trained on the Donsker-Varadhan bound; the features only give it the coordinates in which the
         optimum ``log p(s' | s, a) / p(s' | s)`` is simple. Without them the networks learn an influence
-        that exists in few states far too slowly: on random-action PredatorPrey3 data MINE reported
-        0.006 nats inside the view after 4000 updates, against 0.22 with ``"gaussian_kl"``
-        (``benchmarks/spurious_influence.py``). ``False`` gives the plain statistics network of the
+        that exists in few states far too slowly: on random-action PredatorPrey3 data, after 2000 updates,
+        MINE reported 0.004 nats inside the view without them and 0.091 with them, against 0.22 with
+        ``"gaussian_kl"`` (``benchmarks/spurious_influence.py``). ``False`` gives the plain statistics network of the
         paper's MINE.
     :param min_std: Floor of the forward models' standard deviation, in normalised target units. It
         bounds how sharp a prediction can be, hence the influence reported for deterministic dynamics.
