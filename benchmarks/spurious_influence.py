@@ -60,8 +60,6 @@ RESULTS_DIR = pathlib.Path(__file__).resolve().parent / "results" / "spurious_in
 # A predator's observation: [self_vel (2), self_pos (2), landmark_rel_pos (2 x 2), other_agent_rel_pos
 # (3 x 2: the other predators in order, then the prey), prey_vel (2)] (sb3_scic.wrappers.predator_prey).
 _OTHER_AGENTS_START = 8
-# SCIC builds its estimator with this MINE batch.
-SCIC_MINE_BATCH_SIZE = DEFAULT_MINE_BATCH_SIZE
 
 
 def collect_transitions(env_id: str, n_transitions: int, seed: int) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -163,7 +161,7 @@ def train(
     :return: the trained estimator
     """
     obs, actions, next_obs = data
-    options = {"mine_batch_size": SCIC_MINE_BATCH_SIZE, "seed": seed, "device": "cpu", **kwargs}
+    options = {"mine_batch_size": DEFAULT_MINE_BATCH_SIZE, "seed": seed, "device": "cpu", **kwargs}
     if context is not None:
         options["context_dim"] = context.shape[1]
     estimator = CausalInfluenceEstimator(obs.shape[1], obs.shape[2], actions.shape[2], estimator=estimator_name, **options)
@@ -397,7 +395,7 @@ def main(argv: list[str] | None = None) -> None:
             "test_states": args.test_states,
             "seed": args.seed,
             "clip_at_zero": args.clip_at_zero,
-            "estimator_kwargs": {"mine_batch_size": SCIC_MINE_BATCH_SIZE, **args.estimator_kwargs},
+            "estimator_kwargs": {"mine_batch_size": DEFAULT_MINE_BATCH_SIZE, **args.estimator_kwargs},
         },
         "machine": {"platform": platform.platform(), "cpu_threads": 1, "note": "2-core CPU, shared with other runs"},
         "estimators": estimators,
