@@ -285,7 +285,10 @@ def diagnose(seed: int, batch_size: int) -> dict[str, Any]:
         (20_000, 2000, 3.0),
         (80_000, 2000, 3.0),
     ):
-        estimator = train("gaussian_kl", data[n], steps, batch_size, seed, forward_model_weight_decay=decay)
+        # Fixed decays: the sweep that chose the default base decay, without the held-out validation.
+        estimator = train(
+            "gaussian_kl", data[n], steps, batch_size, seed, forward_model_weight_decay=decay, heldout_fraction=0.0
+        )
         train_nll = heldout_nll(estimator, tuple(x[:2000] for x in data[n]), seed)  # type: ignore[arg-type]
         rows.append(
             {
@@ -353,9 +356,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--label", default="current", help="name of this configuration in the JSON")
     parser.add_argument("--estimator-kwargs", type=json.loads, default={}, help="JSON of further estimator arguments")
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS_DIR / "spurious_influence.json")
-    parser.add_argument("--clip-at-zero", action="store_true",
-                        help="score with influence(..., clip_at_zero=True), per-state estimates clipped at 0 (as before "
-                        "that became the default)")
+    parser.add_argument(
+        "--clip-at-zero",
+        action="store_true",
+        help="score with influence(..., clip_at_zero=True), per-state estimates clipped at 0 (as before "
+        "that became the default)",
+    )
     parser.add_argument("--diagnose", action="store_true", help="run the diagnosis instead (writes diagnosis.json)")
     args = parser.parse_args(argv)
     th.set_num_threads(1)

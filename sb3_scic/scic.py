@@ -103,9 +103,7 @@ class SCICMADDPG(MADDPG):
             progress_bar=progress_bar,
         )
 
-    def set_parameters(
-        self, load_path_or_dict: Any, exact_match: bool = True, device: Any = "auto"
-    ) -> None:
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: Any = "auto") -> None:
         if isinstance(load_path_or_dict, dict):
             self._match_saved_estimator(load_path_or_dict.get("intrinsic_reward.estimator"))
         super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
@@ -114,9 +112,10 @@ class SCICMADDPG(MADDPG):
         """
         Rebuild the estimator without the parts that a saved estimator lacks (files of earlier versions).
 
-        Models saved before the statistics networks' residual features and the forward models' behaviour
-        context existed hold neither's weights; they load as they were trained, with the feature off in
-        ``scic`` too, so that saving and loading again keeps it off.
+        Models saved before the statistics networks' residual features, the forward models' behaviour
+        context and the held-out validation of their action decay existed hold none of their weights or
+        buffers; they load as they were trained, with the missing part off in ``scic`` too, so that saving
+        and loading again keeps it off.
         """
         if saved is None or self.intrinsic_reward.estimator is None:
             return
@@ -125,6 +124,8 @@ class SCICMADDPG(MADDPG):
         behaviour_context = self.scic.behaviour_context
         if "statistics_network.residual_layer.weight" in missing:
             estimator_kwargs["statistics_residual_features"] = False
+        if "action_validation.action_weight_decay" in missing:
+            estimator_kwargs["heldout_fraction"] = 0.0
         if "forward_model.context_layer.weight" in missing:
             behaviour_context = False
             estimator_kwargs.pop("context_dim", None)

@@ -46,7 +46,8 @@ def test_shapes_zero_diagonal_and_logging(estimator, intervention, action_type):
     obs, actions, next_obs = make_batch(action_dim=action_dim, discrete=action_type == "discrete")
     for _ in range(3):
         info = model.train_step(obs, actions, next_obs)
-    expected = {"forward_model_nll", "forward_model_mse", "forward_model_std"}
+    # The held-out gain is logged from the first validation on (decay_validation_interval steps).
+    expected = {"forward_model_nll", "forward_model_mse", "forward_model_std", "forward_model_action_decay"}
     if estimator == "mine":
         expected |= {"mine_bound", "mine_loss", "mine_log_moving_average"}
     assert set(info) == expected

@@ -100,8 +100,9 @@ def test_no_influence_invented_on_out_of_view_slots():
     assert noise <= 0.25 * recorded
     # The cause: a plain Gaussian on the same slots reports influence where the truth is zero. Weight
     # decay of the action input (the default, against the action dependence a finite sample fits)
-    # also damps these wiggles, so the comparison is made without it, where the atom alone does the work.
-    undecayed = {**SETTINGS, "forward_model_weight_decay": 0.0}
+    # also damps these wiggles, so the comparison is made without it (nor its held-out validation), where
+    # the atom alone does the work.
+    undecayed = {**SETTINGS, "forward_model_weight_decay": 0.0, "heldout_fraction": 0.0}
     atom_noise = mean_influence(CausalInfluenceEstimator(2, 4, 2, estimator="gaussian_kl", **undecayed), True)
     plain_noise = mean_influence(
         CausalInfluenceEstimator(2, 4, 2, estimator="gaussian_kl", point_mass_at_zero=False, **undecayed), True

@@ -21,6 +21,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_scic.influence.action_validation import HeldoutActionValidation
 from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel, Prediction
 from sb3_scic.influence.gaussian_kl import gaussian_mixture_mutual_information
 from sb3_scic.influence.mine import (
@@ -116,7 +117,24 @@ class CausalInfluenceEstimator(nn.Module):
         and Line3 (true CI 0) reported 1.3 times PredatorPrey3's, while the held-out likelihood with
         shuffled actions was no worse than with the recorded ones. The paper is silent; 3.0 is the
         value of 1, 3, 10 with the lowest Line3 ratio (``benchmarks/spurious_influence.py``); ``0``
-        gives plain Adam, the behaviour before this option.
+        (with ``heldout_fraction=0``) gives plain Adam, the behaviour before this option. With
+        ``heldout_fraction > 0`` this is each pair's smallest decay, where it starts.
+    :param heldout_fraction: Fraction of transitions (chosen by a fixed hash of their values, so that a replayed
+        transition is always held out or never) that the forward models are not fitted to. On them, every
+        ``decay_validation_interval`` steps, the recorded actions' likelihood is compared with shuffled
+        actions'; a pair whose action pathway does not predict held-out transitions better by more than one
+        standard error has its action weight decay raised (by 1.25), any other has it lowered, within
+        ``[forward_model_weight_decay, max_forward_model_weight_decay]``
+        (``sb3_scic.influence.action_validation``). Without it the models keep action dependences fitted to
+        the training transitions only: on random-action Line3 (true CI 0) ``gaussian_kl`` reported 0.0046 nats,
+        67 % of PredatorPrey3's, after 2000 updates on 20k transitions, and 0.0002 (3 %) with it, while
+        PredatorPrey3's CI inside the view went from 0.224 to 0.208 nats (``benchmarks/spurious_influence.py``).
+        It tests whether an action dependence holds on new transitions, not whether it is causal: a
+        dependence through a common cause (see ``context_dim``) passes it. ``0`` gives the fixed decay, the
+        behaviour before this option (and of models saved before it).
+    :param heldout_size: Number of the newest distinct held-out transitions kept for validation.
+    :param decay_validation_interval: Number of ``train_step`` calls between validations.
+    :param max_forward_model_weight_decay: Largest action weight decay the validation may set.
     :param statistics_learning_rate: Adam learning rate of the statistics networks.
     :param forward_model_batch_size: Number of transitions of each training batch on which the forward models
         take their gradient step (a random subset; the normalisation statistics still see the whole batch);
@@ -179,6 +197,10 @@ class CausalInfluenceEstimator(nn.Module):
         activation_fn: type[nn.Module] = nn.ReLU,
         forward_model_learning_rate: float = 1e-3,
         forward_model_weight_decay: float = 3.0,
+        heldout_fraction: float = 0.1,
+        heldout_size: int = 8192,
+        decay_validation_interval: int = 50,
+        max_forward_model_weight_decay: float = 100.0,
         statistics_learning_rate: float = 1e-3,
         forward_model_batch_size: int | None = None,
         mine_batch_size: int | None = 128,
@@ -215,6 +237,11 @@ class CausalInfluenceEstimator(nn.Module):
             raise ValueError(f"mine_moving_average_rate must be in (0, 1], got {mine_moving_average_rate}")
         if not forward_model_weight_decay >= 0.0:  # also rejects NaN
             raise ValueError(f"forward_model_weight_decay must be non-negative, got {forward_model_weight_decay}")
+        if heldout_fraction != 0.0 and not forward_model_learning_rate * max_forward_model_weight_decay < 1.0:
+            raise ValueError(
+                "forward_model_learning_rate * max_forward_model_weight_decay must be below 1 (each step shrinks the "
+                f"action weights by that factor), got {forward_model_learning_rate} * {max_forward_model_weight_decay}"
+            )
 
         self.n_agents = n_agents
         self.obs_dim = obs_dim
@@ -266,6 +293,17 @@ class CausalInfluenceEstimator(nn.Module):
                     if statistics_residual_features
                     else 0,
                 )
+        self.action_validation: HeldoutActionValidation | None = None
+        if heldout_fraction != 0.0:
+            self.action_validation = HeldoutActionValidation(
+                self.n_pairs,
+                n_agents * (2 * obs_dim + action_dim),
+                heldout_fraction,
+                heldout_size,
+                decay_validation_interval,
+                forward_model_weight_decay,
+                max_forward_model_weight_decay,
+            )
         self.register_buffer("mine_log_moving_average", th.zeros(self.n_pairs))
         self.register_buffer("mine_moving_average_initialized", th.zeros((), dtype=th.bool))
 
@@ -317,7 +355,10 @@ class CausalInfluenceEstimator(nn.Module):
         :param context: Per-transition context ``(B, context_dim)`` of the forward models (see ``context_dim``);
             zeros if ``None``. The statistics networks are trained, like influence is scored, at context 0.
         :return: Scalars to log: ``forward_model_nll`` (mean over pairs, summed over target dimensions),
-            ``forward_model_mse`` and ``forward_model_std`` (normalised units), and for ``"mine"``
+            ``forward_model_mse`` and ``forward_model_std`` (normalised units; absent when every transition of
+            the batch is held out), with held-out validation ``forward_model_action_decay`` (mean over pairs)
+            and, once validated, ``forward_model_heldout_action_gain`` (mean held-out NLL gain of the recorded
+            over shuffled actions, nats), and for ``"mine"``
             ``mine_bound`` (pooled Donsker-Varadhan bound, mean over pairs), ``mine_loss`` and
             ``mine_log_moving_average`` (mean over pairs).
         """
@@ -332,23 +373,7 @@ class CausalInfluenceEstimator(nn.Module):
 
         forward_model = self.forward_model
         forward_model.update_normalization(obs, forward_model.select_target(next_obs))
-        if self.forward_model_batch_size is not None and batch_size > self.forward_model_batch_size:
-            subset = self._random_subset(batch_size, self.forward_model_batch_size)
-            nll, squared_error, std = forward_model.negative_log_likelihood(
-                obs[subset], actions[subset], next_obs[subset], None if context is None else context[subset]
-            )
-        else:
-            nll, squared_error, std = forward_model.negative_log_likelihood(obs, actions, next_obs, context)
-        # Pairs have separate parameters: summing keeps each pair's gradient independent of N.
-        self.forward_model_optimizer.zero_grad(set_to_none=True)
-        nll.sum().backward()
-        self._decay_action_weights()
-        self.forward_model_optimizer.step()
-        info = {
-            "forward_model_nll": nll.mean().item(),
-            "forward_model_mse": squared_error.mean().item(),
-            "forward_model_std": std.mean().item(),
-        }
+        info = self._train_forward_model(obs, actions, next_obs, context)
         if self.statistics_network is not None:
             info.update(self._train_statistics_network(obs, action_pool))
         return info
@@ -434,6 +459,45 @@ class CausalInfluenceEstimator(nn.Module):
         bound = donsker_varadhan_bound(t_joint, t_marginal, dim=-1)
         return bound.clamp(min=0.0) if clip_at_zero else bound
 
+    def _train_forward_model(
+        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor, context: th.Tensor | None
+    ) -> dict[str, float]:
+        """One gradient step of the forward models on the transitions not held out; the decay validation."""
+        forward_model = self.forward_model
+        validation = self.action_validation
+        info: dict[str, float] = {}
+        if validation is not None:
+            key = validation.membership_key(obs, actions, next_obs)
+            heldout = key < validation.heldout_fraction
+            if context is None:
+                context = th.zeros(obs.shape[0], forward_model.context_dim, device=obs.device)
+            validation.add(key[heldout], obs[heldout], actions[heldout], next_obs[heldout], context[heldout])
+            kept = ~heldout
+            obs, actions, next_obs, context = obs[kept], actions[kept], next_obs[kept], context[kept]
+        batch_size = obs.shape[0]
+        if batch_size > 0:
+            if self.forward_model_batch_size is not None and batch_size > self.forward_model_batch_size:
+                subset = self._random_subset(batch_size, self.forward_model_batch_size)
+                obs, actions, next_obs = obs[subset], actions[subset], next_obs[subset]
+                context = None if context is None else context[subset]
+            nll, squared_error, std = forward_model.negative_log_likelihood(obs, actions, next_obs, context)
+            # Pairs have separate parameters: summing keeps each pair's gradient independent of N.
+            self.forward_model_optimizer.zero_grad(set_to_none=True)
+            nll.sum().backward()
+            self._decay_action_weights()
+            self.forward_model_optimizer.step()
+            info.update(
+                forward_model_nll=nll.mean().item(),
+                forward_model_mse=squared_error.mean().item(),
+                forward_model_std=std.mean().item(),
+            )
+        if validation is not None:
+            validation.step(forward_model, self._get_generator())
+            info["forward_model_action_decay"] = validation.action_weight_decay.mean().item()
+            if validation.last_gain is not None:
+                info["forward_model_heldout_action_gain"] = validation.last_gain.mean().item()
+        return info
+
     @th.no_grad()
     def _decay_action_weights(self) -> None:
         # Decoupled weight decay (as AdamW: shrink by lr * decay, then the Adam step) of the action
@@ -441,8 +505,11 @@ class CausalInfluenceEstimator(nn.Module):
         # fitted to a few samples fades. Decaying the state pathway as well would also smooth where an
         # influence starts and stops (the radius of tests/test_influence_ground_truth.py blurs). Done
         # by hand so that the optimizer stays one plain Adam group, whose saved state older models share.
-        if self.forward_model_weight_decay > 0.0:
-            learning_rate = self.forward_model_optimizer.param_groups[0]["lr"]
+        learning_rate = self.forward_model_optimizer.param_groups[0]["lr"]
+        if self.action_validation is not None:
+            shrink = 1.0 - learning_rate * self.action_validation.action_weight_decay
+            self.forward_model.action_layer.weight.mul_(shrink.view(-1, 1, 1))
+        elif self.forward_model_weight_decay > 0.0:
             self.forward_model.action_layer.weight.mul_(1.0 - learning_rate * self.forward_model_weight_decay)
 
     def _train_statistics_network(self, obs: th.Tensor, action_pool: th.Tensor | None) -> dict[str, float]:
@@ -508,9 +575,7 @@ class CausalInfluenceEstimator(nn.Module):
         is_zero = (uniform < th.sigmoid(zero_logit)).to(mean.dtype)
         return th.cat([value.mul_(1.0 - is_zero), is_zero], dim=-1)
 
-    def _residual_features(
-        self, prediction: Prediction, samples: th.Tensor, shift: int
-    ) -> tuple[th.Tensor, th.Tensor] | None:
+    def _residual_features(self, prediction: Prediction, samples: th.Tensor, shift: int) -> tuple[th.Tensor, th.Tensor] | None:
         """
         Where each joint and marginal sample's target lies under the prediction for the sample's action.
 

@@ -284,6 +284,29 @@ class PairwiseGaussianForwardModel(nn.Module):
             and, detached, the squared error of the Gaussian part on non-zero targets and its predicted
             standard deviation in normalised units (averaged over the batch and dimensions).
         """
+        nll, squared_error, var, non_zero = self._transition_nll(obs, actions, next_obs, context)
+        count = non_zero.sum(dim=(1, 2)).clamp(min=1.0)
+        fitted_error = (squared_error.detach() * non_zero).sum(dim=(1, 2)) / count
+        return nll.sum(dim=-1).mean(dim=1), fitted_error, var.detach().sqrt().mean(dim=(1, 2))
+
+    def transition_negative_log_likelihood(
+        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor, context: th.Tensor | None = None
+    ) -> th.Tensor:
+        """
+        Negative log-likelihood of every transition for every pair (as :meth:`negative_log_likelihood`).
+
+        :param obs: Raw observations ``(B, N, obs_dim)``.
+        :param actions: Actions ``(B, N, action_dim)``.
+        :param next_obs: Raw next observations ``(B, N, obs_dim)``.
+        :param context: Per-transition context ``(B, context_dim)``; ``None`` counts as zeros.
+        :return: ``(M, B)``: each pair's NLL of each transition, summed over target dimensions.
+        """
+        return self._transition_nll(obs, actions, next_obs, context)[0].sum(dim=-1)
+
+    def _transition_nll(
+        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor, context: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """Per pair, transition and target dimension ``(M, B, D)``: NLL, squared error, variance, non-zero mask."""
         pair_obs = self.by_source(self.normalize_obs(obs))
         pair_actions = self.by_source(actions).unsqueeze(2)
         raw_target = self.by_target(self.select_target(next_obs))
@@ -294,12 +317,8 @@ class PairwiseGaussianForwardModel(nn.Module):
         squared_error = (target - mean).square()
         gaussian_nll = 0.5 * (th.log(var) + squared_error / var + math.log(2.0 * math.pi))
         if zero_logit is None:
-            nll = gaussian_nll
-            non_zero = th.ones_like(target)
-        else:
-            non_zero = (raw_target != 0).to(target.dtype)
-            # -log p0 where the target is zero, -log(1 - p0) + Gaussian NLL elsewhere.
-            nll = non_zero * (gaussian_nll + F.softplus(zero_logit)) + (1.0 - non_zero) * F.softplus(-zero_logit)
-        count = non_zero.sum(dim=(1, 2)).clamp(min=1.0)
-        fitted_error = (squared_error.detach() * non_zero).sum(dim=(1, 2)) / count
-        return nll.sum(dim=-1).mean(dim=1), fitted_error, var.detach().sqrt().mean(dim=(1, 2))
+            return gaussian_nll, squared_error, var, th.ones_like(target)
+        non_zero = (raw_target != 0).to(target.dtype)
+        # -log p0 where the target is zero, -log(1 - p0) + Gaussian NLL elsewhere.
+        nll = non_zero * (gaussian_nll + F.softplus(zero_logit)) + (1.0 - non_zero) * F.softplus(-zero_logit)
+        return nll, squared_error, var, non_zero

@@ -1,0 +1,177 @@
+"""Held-out validation of the forward models' action pathway, which sets each pair's action weight decay.
+
+A plug-in estimate of ``I(S^j_{t+1}; A^i_t | S^i_t)`` reads every dependence of the fitted forward model on
+``a^i`` as influence. Fitted for many epochs on a finite replay sample, the models also learn dependences
+that hold only on the transitions they were fitted to: on random-action Cooperative Line data (no agent's
+action reaches another's next observation), ``gaussian_kl`` reported 0.0046 nats after 2000 updates of
+batch 256 on 20k transitions with one fixed decay, growing with the updates (0.0014 after 500, 0.0023 after
+1000: ``--steps``), while on transitions the models had not seen the recorded actions predicted no better
+than shuffled ones (``benchmarks/spurious_influence.py``). One weight decay for all pairs cannot tell that
+apart from a real influence that exists in few states (a predator's action reaching another's view): a
+value that removes the first removes the second (decay 30: Line 0.00077 nats, PredatorPrey3 inside the view
+0.023 instead of 0.22; labels ``fixed_action_decay`` and ``fixed_action_decay_30`` of that benchmark).
+
+So the decay of each pair is chosen the way a regularisation strength is chosen by cross-validation, only
+online: a fixed fraction of transitions is never trained on, and every ``interval`` updates the held-out
+likelihood of the recorded actions is compared with that of shuffled ones. A pair whose action pathway
+predicts held-out transitions better (mean gain above one standard error) has its decay
+lowered, any other pair has it raised, by a constant factor, within ``[base, maximum]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch as th
+from torch import nn
+
+from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel
+
+# Fixed seed of the membership hash: whether a transition is held out depends on its values only, so a
+# transition replayed in later batches is always held out or never, and two estimators agree on it.
+_MEMBERSHIP_SEED = 20240301
+# Multiplicative step of the decay at each validation, and the number of standard errors by which the
+# held-out gain must exceed 0 for the pathway to count as generalising.
+_DECAY_STEP = 1.25
+_SIGNIFICANCE = 1.0
+# No validation on fewer held-out transitions than this (the standard error would be meaningless).
+_MIN_HELDOUT = 256
+
+
+def _first_occurrences(key: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """:return: the distinct values of ``key`` in order of first occurrence, and the indices of those."""
+    unique, inverse = th.unique(key, return_inverse=True)
+    first = th.full((unique.shape[0],), key.shape[0], dtype=th.long, device=key.device)
+    first.scatter_reduce_(0, inverse, th.arange(key.shape[0], device=key.device), reduce="amin")
+    first = first.sort().values
+    return key[first], first
+
+
+class HeldoutActionValidation(nn.Module):
+    """
+    Held-out transitions of the forward models and, from them, the action weight decay of every pair.
+
+    Only ``action_weight_decay`` is part of ``state_dict()``; the held-out transitions (the newest
+    ``heldout_size`` seen) are not saved and refill after loading.
+
+    :param n_pairs: Number of ordered agent pairs ``M``.
+    :param transition_dim: Number of values of one transition (observations, actions and next
+        observations of all agents), the input of the membership hash.
+    :param heldout_fraction: Fraction of transitions held out, in ``(0, 1)``.
+    :param heldout_size: Number of held-out transitions kept for validation (the newest).
+    :param interval: Number of ``train_step`` calls between validations.
+    :param base_decay: Smallest decay, the one every pair starts with.
+    :param max_decay: Largest decay.
+    """
+
+    action_weight_decay: th.Tensor
+    membership_projection: th.Tensor
+
+    def __init__(
+        self,
+        n_pairs: int,
+        transition_dim: int,
+        heldout_fraction: float,
+        heldout_size: int,
+        interval: int,
+        base_decay: float,
+        max_decay: float,
+    ) -> None:
+        super().__init__()
+        if not 0.0 < heldout_fraction < 1.0:
+            raise ValueError(f"heldout_fraction must be in (0, 1) for held-out validation, got {heldout_fraction}")
+        if heldout_size < _MIN_HELDOUT:
+            raise ValueError(f"heldout_size must be at least {_MIN_HELDOUT}, got {heldout_size}")
+        if interval < 1:
+            raise ValueError(f"decay_validation_interval must be positive, got {interval}")
+        if not 0.0 < base_decay <= max_decay:  # also rejects NaN
+            raise ValueError(
+                "held-out validation needs 0 < forward_model_weight_decay <= max_forward_model_weight_decay, "
+                f"got {base_decay} and {max_decay}"
+            )
+        self.heldout_fraction = heldout_fraction
+        self.heldout_size = heldout_size
+        self.interval = interval
+        self.base_decay = base_decay
+        self.max_decay = max_decay
+        generator = th.Generator().manual_seed(_MEMBERSHIP_SEED)
+        projection = th.randn(transition_dim, generator=generator, dtype=th.float64)
+        self.register_buffer("membership_projection", projection, persistent=False)
+        self.register_buffer("action_weight_decay", th.full((n_pairs,), float(base_decay)))
+        self.heldout: tuple[th.Tensor, ...] | None = None
+        self.n_steps = 0
+        self.last_gain: th.Tensor | None = None
+
+    def extra_repr(self) -> str:
+        return (
+            f"heldout_fraction={self.heldout_fraction}, heldout_size={self.heldout_size}, interval={self.interval}, "
+            f"decay=[{self.base_decay}, {self.max_decay}]"
+        )
+
+    def membership_key(self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        """
+        :param obs: Observations ``(B, N, obs_dim)``.
+        :param actions: Actions ``(B, N, action_dim)``.
+        :param next_obs: Next observations ``(B, N, obs_dim)``.
+        :return: ``(B,)`` float64 in ``[0, 1)``, a fixed function of each transition's values; a transition is
+            held out when its key is below ``heldout_fraction``.
+        """
+        values = th.cat([obs.flatten(1), actions.flatten(1), next_obs.flatten(1)], dim=1).to(th.float64)
+        # The fractional part of a scaled random projection is close to uniform for continuous data.
+        return th.frac((values @ self.membership_projection).abs() * 1000.0)
+
+    def is_heldout(self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        """:return: ``(B,)`` bool, true for the transitions that are held out (see :meth:`membership_key`)."""
+        return self.membership_key(obs, actions, next_obs) < self.heldout_fraction
+
+    def add(self, key: th.Tensor, *transitions: th.Tensor) -> None:
+        """
+        Keep held-out transitions not kept yet, dropping the oldest beyond ``heldout_size``.
+
+        A replay buffer hands the same transition over many times; kept twice, it would count as two
+        independent samples and understate the standard error of the validation.
+
+        :param key: ``(B,)`` membership keys of the transitions (:meth:`membership_key`), which identify them.
+        :param transitions: Tensors with the same first dimension ``B`` (observations, actions, next
+            observations, context).
+        """
+        if self.heldout is not None:
+            new = ~th.isin(key, self.heldout[0].to(key.device))
+            key, transitions = key[new], tuple(x[new] for x in transitions)
+        # Within the batch too: the first of each repeated key.
+        key, first = _first_occurrences(key)
+        transitions = tuple(x[first] for x in transitions)
+        if key.shape[0] == 0:
+            return
+        if self.heldout is None:
+            self.heldout = tuple(x[-self.heldout_size :] for x in (key, *transitions))
+        else:
+            self.heldout = tuple(
+                th.cat([kept.to(x.device), x])[-self.heldout_size :]
+                for kept, x in zip(self.heldout, (key, *transitions), strict=True)
+            )
+
+    @th.no_grad()
+    def step(self, forward_model: PairwiseGaussianForwardModel, generator: th.Generator | None) -> bool:
+        """
+        Count one training step and, every ``interval`` steps, validate and move every pair's decay.
+
+        :param forward_model: The forward models being fitted.
+        :param generator: Generator of the action shuffle.
+        :return: Whether a validation took place.
+        """
+        self.n_steps += 1
+        if self.n_steps % self.interval != 0 or self.heldout is None or self.heldout[0].shape[0] < _MIN_HELDOUT:
+            return False
+        obs, actions, next_obs, context = (x.to(self.action_weight_decay.device) for x in self.heldout[1:])
+        permutation = th.randperm(obs.shape[0], generator=generator, device=obs.device)
+        recorded = forward_model.transition_negative_log_likelihood(obs, actions, next_obs, context)
+        shuffled = forward_model.transition_negative_log_likelihood(obs, actions[permutation], next_obs, context)
+        gain = shuffled - recorded  # (M, B): how much better the recorded action predicts
+        mean = gain.mean(dim=1)
+        standard_error = gain.std(dim=1) / math.sqrt(gain.shape[1])
+        generalizes = mean > _SIGNIFICANCE * standard_error
+        decay = th.where(generalizes, self.action_weight_decay / _DECAY_STEP, self.action_weight_decay * _DECAY_STEP)
+        self.action_weight_decay.copy_(decay.clamp(self.base_decay, self.max_decay))
+        self.last_gain = mean
+        return True
