@@ -94,11 +94,14 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--evaluations", type=int, default=4, help="independent Monte-Carlo evaluations per check")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--amortized-kwargs", type=json.loads, default=None,
+                        help="JSON of further AmortizedInfluence arguments (SCICConfig.amortized_kwargs)")
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS / "scic_freshness")
     args = parser.parse_args()
     th.set_num_threads(1)
 
-    config = SCICConfig(alpha=0.5, mi_estimator=args.estimator, bonus_warmup_updates=args.warmup, scoring=args.scoring)
+    config = SCICConfig(alpha=0.5, mi_estimator=args.estimator, bonus_warmup_updates=args.warmup, scoring=args.scoring,
+                        amortized_kwargs=args.amortized_kwargs)
     hook = RecordingHook(config, set(args.record))
     model = MADDPG("MlpPolicy", args.env, intrinsic_reward=hook, learning_starts=args.learning_starts,
                    batch_size=args.batch_size, train_freq=args.train_freq, seed=args.seed)

@@ -231,13 +231,9 @@ def test_bonus_is_the_current_estimators_influence_during_training(mi_estimator:
     else:
         first, last, learning_starts, batch_size = 300, 450, 1000, 256
     # gaussian_kl's two evaluations agree almost exactly (0.97), so its network must track the scores closely to
-    # be validated; with the behaviour context the scores at age 0 drift at every update, and the default
-    # memory of 1024 states (about 85 updates) lags: at update 450 it was just short (exact fallback), with 256
-    # states validated (0.94 against 0.97). MINE, whose scores are noisier, is validated with the default.
-    amortized_kwargs = {"memory_size": 256} if mi_estimator == "gaussian_kl" else None
-    config = SCICConfig(
-        alpha=0.5, mi_estimator=mi_estimator, bonus_warmup_updates=first, scoring=scoring, amortized_kwargs=amortized_kwargs
-    )
+    # be validated; the scores drift at every update, and a memory of 1024 states (about 85 updates) lagged: at
+    # update 450 it was just short (exact fallback). The default memory of 512 states is validated.
+    config = SCICConfig(alpha=0.5, mi_estimator=mi_estimator, bonus_warmup_updates=first, scoring=scoring)
     hook = RecordingHook(config, {first, last})
     model = MADDPG("MlpPolicy", "sb3_scic/PredatorPrey3-v0", intrinsic_reward=hook, learning_starts=learning_starts,
                    batch_size=batch_size, train_freq=5, seed=0)

@@ -44,7 +44,11 @@ class AmortizedInfluence(nn.Module):
     :param activation_fn: Activation function.
     :param learning_rate: Adam learning rate.
     :param memory_size: Number of scored states kept (the latest ones); with ``s`` states scored per update
-        the memory spans ``memory_size / s`` updates, which bounds how old a training target can be.
+        the memory spans ``memory_size / s`` updates, which bounds how old a training target can be. The
+        estimator keeps changing (its forward models' action decays move with their held-out validation),
+        so older targets bias the network's mean: with 1024 states (85 updates at SCIC's 12 per update) the
+        bonus of ``benchmarks/scic_freshness.py`` was 1.22 times the fresh mean at update 600 (MINE, seed 0),
+        with 512 at most 1.15 in three runs (MINE with seeds 0 and 1, ``gaussian_kl`` with seed 0).
     :param batch_size: States per training step, drawn from the memory.
     :param train_steps: Training steps per update.
     :param correlation_margin: ``validated`` needs the network's (averaged) correlation with fresh scores to be
@@ -73,7 +77,7 @@ class AmortizedInfluence(nn.Module):
         net_arch: Sequence[int] = (64, 64),
         activation_fn: type[nn.Module] = nn.ReLU,
         learning_rate: float = 1e-3,
-        memory_size: int = 1024,
+        memory_size: int = 512,
         batch_size: int = 256,
         train_steps: int = 2,
         correlation_margin: float = 0.05,
