@@ -19,16 +19,28 @@ forward models' held-out negative log-likelihood with the recorded actions and w
 shuffled across transitions says whether their action dependence generalises (a shuffled NLL no
 worse than the recorded one means the action input carries nothing they can use on new data).
 
-Targets the open issue: noise / recorded <= 0.2, Line3 / PredatorPrey3 <= 0.2, inside > outside.
+Targets: noise / recorded <= 0.2, Line3 / PredatorPrey3 <= 0.2, inside > outside.
 
 Example (the committed results: ``current`` is the default estimator, scored without a clip at zero;
-``action_weight_decay_3`` the same with per-state estimates clipped at 0; ``baseline`` the code before
-the forward models' action-input weight decay, which ``forward_model_weight_decay=0`` reproduces)::
+``fixed_action_decay`` and ``fixed_action_decay_30`` the same with one fixed action decay for every pair (3,
+the earlier default, and 30) instead of the held-out validation of each pair's decay;
+``action_weight_decay_3`` the fixed decay 3 with per-state estimates clipped at 0; ``baseline`` the code
+before the forward models' action-input weight decay)::
 
     python -m benchmarks.spurious_influence --steps 2000 --label current
-    python -m benchmarks.spurious_influence --steps 2000 --label action_weight_decay_3 --clip-at-zero
+    python -m benchmarks.spurious_influence --steps 2000 --label fixed_action_decay \
+        --estimator-kwargs '{"heldout_fraction": 0.0}'
+    python -m benchmarks.spurious_influence --steps 2000 --label fixed_action_decay_30 \
+        --estimator-kwargs '{"heldout_fraction": 0.0, "forward_model_weight_decay": 30.0}'
+    python -m benchmarks.spurious_influence --steps 2000 --label action_weight_decay_3 --clip-at-zero \
+        --estimator-kwargs '{"heldout_fraction": 0.0}'
     python -m benchmarks.spurious_influence --steps 2000 --label baseline --clip-at-zero \
-        --estimator-kwargs '{"forward_model_weight_decay": 0.0}'
+        --estimator-kwargs '{"forward_model_weight_decay": 0.0, "heldout_fraction": 0.0}'
+    python -m benchmarks.spurious_influence --steps 2000 --label plain_statistics_network \
+        --estimator-kwargs '{"statistics_residual_features": false, "heldout_fraction": 0.0}'
+
+(``action_weight_decay_3``, ``plain_statistics_network`` and ``baseline`` were run with 32 states per MINE
+step, before the benchmark used SCIC's 16: add ``"mine_batch_size": 32`` to reproduce them exactly.)
 
 Results of every ``--label`` are kept side by side in ``--out`` (JSON), with a bar plot beside it.
 ``--diagnose`` instead writes ``diagnosis.json`` beside it: Line3's spurious CI against the sample size,
