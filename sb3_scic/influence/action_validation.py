@@ -87,7 +87,7 @@ class HeldoutActionValidation(nn.Module):
         if not 0.0 < base_decay <= max_decay:  # also rejects NaN
             raise ValueError(
                 "held-out validation needs 0 < forward_model_weight_decay <= max_forward_model_weight_decay, "
-                f"got {base_decay} and {max_decay}"
+                f"got {base_decay} and {max_decay} (heldout_fraction=0 gives one fixed decay, 0 included)"
             )
         self.heldout_fraction = heldout_fraction
         self.heldout_size = heldout_size
