@@ -64,6 +64,7 @@ import torch as th
 import sb3_scic  # noqa: F401  (registers the env ids)
 from benchmarks.learning_curves import atomic_write_text
 from sb3_scic.influence import CausalInfluenceEstimator
+from sb3_scic.influence.action_validation import heldout_groups
 from sb3_scic.intrinsic.scic import DEFAULT_MINE_BATCH_SIZE
 
 PREDATOR_PREY = "sb3_scic/PredatorPrey3-v0"
@@ -72,6 +73,8 @@ RESULTS_DIR = pathlib.Path(__file__).resolve().parent / "results" / "spurious_in
 # A predator's observation: [self_vel (2), self_pos (2), landmark_rel_pos (2 x 2), other_agent_rel_pos
 # (3 x 2: the other predators in order, then the prey), prey_vel (2)] (sb3_scic.wrappers.predator_prey).
 _OTHER_AGENTS_START = 8
+# collect_transitions resets every 25 steps from index 0, so index // 25 is the episode of a transition.
+EPISODE_LENGTH = 25
 
 
 def collect_transitions(env_id: str, n_transitions: int, seed: int) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -178,9 +181,18 @@ def train(
         options["context_dim"] = context.shape[1]
     estimator = CausalInfluenceEstimator(obs.shape[1], obs.shape[2], actions.shape[2], estimator=estimator_name, **options)
     generator = th.Generator().manual_seed(seed)
+    validation = estimator.action_validation
     for _ in range(n_steps):
         index = th.randint(len(obs), (batch_size,), generator=generator)
-        estimator.train_step(obs[index], actions[index], next_obs[index], context=None if context is None else context[index])
+        # Whole episodes are held out, as SCIC holds out blocks of its buffer (see heldout_groups).
+        heldout = None if validation is None else heldout_groups(index // EPISODE_LENGTH, validation.heldout_fraction)
+        estimator.train_step(
+            obs[index],
+            actions[index],
+            next_obs[index],
+            context=None if context is None else context[index],
+            heldout=heldout,
+        )
     return estimator
 
 

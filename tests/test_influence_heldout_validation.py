@@ -6,7 +6,7 @@ import pytest
 import torch as th
 
 from sb3_scic.influence import CausalInfluenceEstimator
-from sb3_scic.influence.action_validation import HeldoutActionValidation
+from sb3_scic.influence.action_validation import HeldoutActionValidation, heldout_groups
 
 SMALL = dict(forward_model_net_arch=(32, 32), n_samples=16, device="cpu")
 
@@ -147,3 +147,49 @@ def test_the_decays_travel_with_the_state_dict():
 def test_bad_arguments_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
         CausalInfluenceEstimator(2, 2, 2, **{**SMALL, **kwargs})
+
+
+def test_whole_groups_are_held_out():
+    group = th.arange(100_000) // 25  # 4000 episodes of 25 transitions
+    heldout = heldout_groups(group, 0.1)
+    per_group = heldout.view(-1, 25)
+    assert (per_group == per_group[:, :1]).all()  # a group is held out whole or not at all
+    assert abs(per_group[:, 0].float().mean().item() - 0.1) < 0.015
+    th.testing.assert_close(heldout_groups(group.flip(0), 0.1), heldout.flip(0))
+
+
+def test_the_hosts_heldout_mask_decides():
+    obs, actions, next_obs = transitions(64, 0, effect=0.5)
+    estimator = CausalInfluenceEstimator(2, 2, 2, estimator="gaussian_kl", seed=0, **SMALL)
+    before = {name: value.clone() for name, value in estimator.forward_model.named_parameters()}
+    estimator.train_step(obs, actions, next_obs, heldout=th.ones(64, dtype=th.bool))
+    for name, value in estimator.forward_model.named_parameters():
+        th.testing.assert_close(value, before[name])  # all held out: no step
+    assert estimator.action_validation is not None and estimator.action_validation.heldout is not None
+    assert estimator.action_validation.heldout[1].shape[0] == 64
+    with pytest.raises(ValueError, match="heldout must be a bool tensor of shape"):
+        estimator.train_step(obs, actions, next_obs, heldout=th.ones(63, dtype=th.bool))
+    with pytest.raises(ValueError, match="heldout must be a bool tensor of shape"):
+        estimator.train_step(obs, actions, next_obs, heldout=th.ones(64))
+
+
+def test_scic_holds_out_whole_blocks_of_its_buffer():
+    from sb3_scic import SCICMADDPG
+    from sb3_scic.intrinsic.scic import HELDOUT_BLOCK
+
+    model = SCICMADDPG(
+        "MlpPolicy",
+        "sb3_scic/Navigation3-v0",
+        n_samples=8,
+        bonus_warmup_updates=2,
+        learning_starts=40,
+        batch_size=16,
+        train_freq=10,
+        seed=3,
+        estimator_kwargs={"forward_model_net_arch": (16,), "statistics_net_arch": (16,)},
+    )
+    model.learn(120)
+    batch = model.replay_buffer.sample(120)
+    heldout = model.intrinsic_reward._heldout(batch, model)
+    block = model.replay_buffer.insertion_of(batch.indices.cpu().numpy()) // HELDOUT_BLOCK
+    th.testing.assert_close(heldout.cpu(), heldout_groups(th.as_tensor(block), 0.1))

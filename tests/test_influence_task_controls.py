@@ -12,11 +12,10 @@ size, per target dimension). Measured with the small budget below (gaussian_kl, 
 256 on 10,000 transitions, 1000 held-out states): without weight decay of the action input
 (``forward_model_weight_decay=0, heldout_fraction=0``, the code before it) the noise actions keep 33 % of
 the recorded-action CI and Line3 reports 1.34 times PredatorPrey3's; with one fixed decay
-(``heldout_fraction=0``) 13 % and 64 %; with the default, each pair's decay set by held-out validation,
-4.7 % and 28 % (at this budget only 16 validations have run). The issue asks for 20 % on both: the noise
-bound is that target; the Line3 bound here (LINE_BOUND) sits between the default and the fixed decay, so
-that a return to the fixed decay fails it. The full budget of ``benchmarks/spurious_influence.py``
-(20,000 transitions, 2000 updates) is the slow test, with the issue's 20 % on both.
+(``heldout_fraction=0``) 13 % and 64 %; with the default, each pair's decay set by validation on held-out
+episodes, 3.7 % and 4.1 % (on held-out single transitions instead of episodes, 4.7 % and 28 %). The issue
+asks for 20 % on both, the bounds here; a return to the fixed decay fails the Line3 one. The full budget of
+``benchmarks/spurious_influence.py`` (20,000 transitions, 2000 updates) is the slow test.
 These figures were measured with per-state estimates clipped at zero, the default then; gaussian_kl's
 controls are the same unclipped at the benchmark's budget (``--label current``). MINE is not tested here:
 its floor was that clip (``python -m benchmarks.spurious_influence --diagnose``), and its one-step estimate
@@ -40,7 +39,7 @@ from sb3_scic.influence import CausalInfluenceEstimator
 
 N_TRANSITIONS, N_TEST, N_STEPS, BATCH_SIZE = 10_000, 1000, 1000, 256
 NOISE_BOUND = 0.2  # the issue's target for noise actions / recorded actions
-LINE_BOUND = 0.4  # at this budget; the slow test asks for the issue's 0.2 at the benchmark's
+LINE_BOUND = 0.2  # the issue's target for Line3 / PredatorPrey3
 
 Data = tuple[th.Tensor, th.Tensor, th.Tensor]
 
@@ -106,7 +105,7 @@ def test_undecayed_forward_model_fails_the_noise_control(tasks, gaussian_kl_runs
 
 @pytest.mark.slow
 def test_controls_at_the_benchmark_budget():
-    # benchmarks/spurious_influence.py's budget: 20,000 transitions, 2000 updates (measured: 0.020, 0.032;
+    # benchmarks/spurious_influence.py's budget: 20,000 transitions, 2000 updates (measured: 0.016, 0.069;
     # 0.116 and 0.671 with one fixed decay).
     th.set_num_threads(1)
     pp_train, line_train = (collect_transitions(env_id, 20_000, 0) for env_id in (PREDATOR_PREY, LINE))
@@ -115,7 +114,7 @@ def test_controls_at_the_benchmark_budget():
     noise, _ = _mean_ci(_with_noise_actions(pp_train, 1), pp_test, n_steps=2000)
     line, _ = _mean_ci(line_train, line_test, n_steps=2000)
     assert noise <= NOISE_BOUND * recorded
-    assert line <= NOISE_BOUND * recorded
+    assert line <= LINE_BOUND * recorded
 
 
 def test_fixed_decay_fails_the_line_control(tasks, gaussian_kl_runs):

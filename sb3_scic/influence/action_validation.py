@@ -12,7 +12,8 @@ value that removes the first removes the second (decay 30: Line 0.00077 nats, Pr
 0.023 instead of 0.22; labels ``fixed_action_decay`` and ``fixed_action_decay_30`` of that benchmark).
 
 So the decay of each pair is chosen the way a regularisation strength is chosen by cross-validation, only
-online: a fixed fraction of transitions is never trained on, and every ``interval`` updates the held-out
+online: a fixed fraction of transitions (whole episodes or buffer blocks where the host says which, see
+:func:`heldout_groups`) is never trained on, and every ``interval`` updates the held-out
 likelihood of the recorded actions is compared with that of shuffled ones. A pair whose action pathway
 predicts held-out transitions better (mean gain above one standard error) has its decay
 lowered, any other pair has it raised, by a constant factor, within ``[base, maximum]``.
@@ -36,6 +37,24 @@ _DECAY_STEP = 1.25
 _SIGNIFICANCE = 1.0
 # No validation on fewer held-out transitions than this (the standard error would be meaningless).
 _MIN_HELDOUT = 256
+
+
+def heldout_groups(group: th.Tensor, fraction: float) -> th.Tensor:
+    """
+    Which groups of transitions to hold out, a fixed function of their integer ids.
+
+    Transitions of one episode are alike (the same landmarks, nearby positions), so a forward model fitted to
+    some of them predicts its held-out neighbours from memory, and an action dependence it memorised then
+    looks as if it generalised. Holding out whole groups (episodes, or blocks of a replay buffer's insertion
+    order) keeps the validation honest.
+
+    :param group: ``(B,)`` integer group ids (for example ``insertion_index // block``).
+    :param fraction: Fraction of groups held out, in ``(0, 1)``.
+    :return: ``(B,)`` bool, true for the transitions of held-out groups.
+    """
+    # Knuth's multiplicative hash spreads consecutive ids uniformly over [0, 2^32).
+    hashed = (group.to(th.int64) * 2654435761) % (1 << 32)
+    return hashed.to(th.float64) / float(1 << 32) < fraction
 
 
 def _first_occurrences(key: th.Tensor) -> tuple[th.Tensor, th.Tensor]:

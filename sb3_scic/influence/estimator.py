@@ -119,16 +119,19 @@ class CausalInfluenceEstimator(nn.Module):
         value of 1, 3, 10 with the lowest Line3 ratio (``benchmarks/spurious_influence.py``); ``0``
         (with ``heldout_fraction=0``) gives plain Adam, the behaviour before this option. With
         ``heldout_fraction > 0`` this is each pair's smallest decay, where it starts.
-    :param heldout_fraction: Fraction of transitions (chosen by a fixed hash of their values, so that a replayed
-        transition is always held out or never) that the forward models are not fitted to. On them, every
+    :param heldout_fraction: Fraction of transitions that the forward models are not fitted to: whole groups
+        given by the host (``train_step``'s ``heldout``; SCIC holds out blocks of 100 consecutive insertions into
+        its buffer), else chosen by a fixed hash of each transition's values, so that a replayed transition is
+        always held out or never. On them, every
         ``decay_validation_interval`` steps, the recorded actions' likelihood is compared with shuffled
         actions'; a pair whose action pathway does not predict held-out transitions better by more than one
         standard error has its action weight decay raised (by 1.25), any other has it lowered, within
         ``[forward_model_weight_decay, max_forward_model_weight_decay]``
         (``sb3_scic.influence.action_validation``). Without it the models keep action dependences fitted to
         the training transitions only: on random-action Line3 (true CI 0) ``gaussian_kl`` reported 0.0046 nats,
-        67 % of PredatorPrey3's, after 2000 updates on 20k transitions, and 0.0002 (3 %) with it, while
-        PredatorPrey3's CI inside the view went from 0.224 to 0.208 nats (``benchmarks/spurious_influence.py``).
+        67 % of PredatorPrey3's, after 2000 updates on 20k transitions, and 0.0004 (7 %) with it, holding out
+        whole episodes, while PredatorPrey3's CI inside the view went from 0.224 to 0.190 nats
+        (``benchmarks/spurious_influence.py``).
         It tests whether an action dependence holds on new transitions, not whether it is causal: a
         dependence through a common cause (see ``context_dim``) passes it. ``0`` gives the fixed decay, the
         behaviour before this option (and of models saved before it).
@@ -342,6 +345,7 @@ class CausalInfluenceEstimator(nn.Module):
         next_obs: th.Tensor,
         action_pool: th.Tensor | None = None,
         context: th.Tensor | None = None,
+        heldout: th.Tensor | None = None,
     ) -> dict[str, float]:
         """
         One gradient step of the forward models and, for ``"mine"``, of the statistics networks.
@@ -354,6 +358,11 @@ class CausalInfluenceEstimator(nn.Module):
             ``actions``, itself a sample of the replay buffer. Ignored for ``"uniform"``.
         :param context: Per-transition context ``(B, context_dim)`` of the forward models (see ``context_dim``);
             zeros if ``None``. The statistics networks are trained, like influence is scored, at context 0.
+        :param heldout: With ``heldout_fraction > 0``, which transitions the forward models hold out for the
+            validation of their action decay, ``(B,)`` bool; ``None``: a fixed hash of each transition's values
+            decides. A host that knows how its transitions are grouped should hold out whole groups
+            (:func:`sb3_scic.influence.action_validation.heldout_groups` of episode or buffer-block ids, as SCIC
+            does): a fitted transition makes its held-out neighbours of the same episode predictable.
         :return: Scalars to log: ``forward_model_nll`` (mean over pairs, summed over target dimensions),
             ``forward_model_mse`` and ``forward_model_std`` (normalised units; absent when every transition of
             the batch is held out), with held-out validation ``forward_model_action_decay`` (mean over pairs)
@@ -368,12 +377,14 @@ class CausalInfluenceEstimator(nn.Module):
         next_obs = self._check_obs(next_obs, "next_obs", batch_size)
         if context is not None:
             context = self._check_context(context, batch_size)
+        if heldout is not None:
+            heldout = self._check_heldout(heldout, batch_size)
         if self.intervention == "buffer":
             action_pool = actions if action_pool is None else self._check_action_pool(action_pool)
 
         forward_model = self.forward_model
         forward_model.update_normalization(obs, forward_model.select_target(next_obs))
-        info = self._train_forward_model(obs, actions, next_obs, context)
+        info = self._train_forward_model(obs, actions, next_obs, context, heldout)
         if self.statistics_network is not None:
             info.update(self._train_statistics_network(obs, action_pool))
         return info
@@ -460,7 +471,12 @@ class CausalInfluenceEstimator(nn.Module):
         return bound.clamp(min=0.0) if clip_at_zero else bound
 
     def _train_forward_model(
-        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor, context: th.Tensor | None
+        self,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        next_obs: th.Tensor,
+        context: th.Tensor | None,
+        heldout: th.Tensor | None = None,
     ) -> dict[str, float]:
         """One gradient step of the forward models on the transitions not held out; the decay validation."""
         forward_model = self.forward_model
@@ -468,7 +484,8 @@ class CausalInfluenceEstimator(nn.Module):
         info: dict[str, float] = {}
         if validation is not None:
             key = validation.membership_key(obs, actions, next_obs)
-            heldout = key < validation.heldout_fraction
+            if heldout is None:
+                heldout = key < validation.heldout_fraction
             if context is None:
                 context = th.zeros(obs.shape[0], forward_model.context_dim, device=obs.device)
             validation.add(key[heldout], obs[heldout], actions[heldout], next_obs[heldout], context[heldout])
@@ -658,6 +675,12 @@ class CausalInfluenceEstimator(nn.Module):
         if tuple(context.shape) != expected:
             raise ValueError(f"context must have shape {expected}, got {tuple(context.shape)}")
         return context.to(th.float32)
+
+    def _check_heldout(self, heldout: Any, batch_size: int) -> th.Tensor:
+        if not isinstance(heldout, th.Tensor) or heldout.dtype != th.bool or tuple(heldout.shape) != (batch_size,):
+            shape = tuple(heldout.shape) if isinstance(heldout, th.Tensor) else type(heldout).__name__
+            raise ValueError(f"heldout must be a bool tensor of shape ({batch_size},), got {shape}")
+        return heldout.to(self.device)
 
     def _check_action_pool(self, action_pool: Any) -> th.Tensor:
         pool = self._as_tensor(action_pool, "action_pool")

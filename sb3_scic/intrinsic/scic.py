@@ -10,6 +10,7 @@ import numpy as np
 import torch as th
 
 from sb3_scic.influence import ESTIMATORS, INTERVENTIONS, CausalInfluenceEstimator
+from sb3_scic.influence.action_validation import heldout_groups
 from sb3_scic.influence.amortized import AmortizedInfluence
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
@@ -25,6 +26,10 @@ if TYPE_CHECKING:
 DEFAULT_FORWARD_MODEL_BATCH_SIZE = 256
 # MINE statistics networks: states per gradient step, each with K candidates (16 * 64 joint samples per pair).
 DEFAULT_MINE_BATCH_SIZE = 16
+# The forward models hold out whole blocks of this many consecutive insertions into the replay buffer (four
+# 25-step episodes of one env) for the validation of their action decay, not single transitions: a
+# transition they are fitted to makes its held-out neighbours of the same episode predictable.
+HELDOUT_BLOCK = 100
 
 #: How the sampled batch is scored: every transition with the full Monte-Carlo estimate, or through the
 #: amortised network trained on a fresh Monte-Carlo subsample at every update.
@@ -274,6 +279,7 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
                 batch.next_observations,
                 action_pool=acts if buffer_pool else None,
                 context=self._behaviour_context(batch, model),
+                heldout=self._heldout(batch, model),
             )
             self.estimator_updates += 1
         for key, value in logs.items():
@@ -299,6 +305,16 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
         if config.bonus_clip is not None:
             bonus = bonus.clamp(0.0, config.bonus_clip)
         return bonus
+
+    def _heldout(self, batch: MultiAgentReplayBufferSamples, model: MADDPG) -> th.Tensor | None:
+        """Transitions the forward models hold out for validation: whole blocks of the buffer's insertion order."""
+        assert self.estimator is not None
+        validation = self.estimator.action_validation
+        buffer = model.replay_buffer
+        if validation is None or not isinstance(buffer, MultiAgentReplayBuffer):
+            return None  # the estimator's own hash of each transition decides
+        block = th.as_tensor(buffer.insertion_of(batch.indices.cpu().numpy()) // HELDOUT_BLOCK)
+        return heldout_groups(block, validation.heldout_fraction).to(self.estimator.device)
 
     def _behaviour_context(self, batch: MultiAgentReplayBufferSamples, model: MADDPG) -> th.Tensor | None:
         """Age of each transition in the buffer, ``(B, 1)``: 0 for the newest, 1 for the oldest it holds."""
