@@ -47,8 +47,8 @@ class AmortizedInfluence(nn.Module):
         the memory spans ``memory_size / s`` updates, which bounds how old a training target can be. The
         estimator keeps changing (its forward models' action decays move with their held-out validation),
         so older targets bias the network's mean: with 1024 states (85 updates at SCIC's 12 per update) the
-        bonus of ``benchmarks/scic_freshness.py`` was 1.22 times the fresh mean at update 600 (MINE, seed 0),
-        with 512 at most 1.15 in three runs (MINE with seeds 0 and 1, ``gaussian_kl`` with seed 0).
+        bonus of ``benchmarks/scic_freshness.py`` was 1.22 times the fresh mean at update 600 (MINE, seed 0,
+        single transitions held out by the forward models), with 512 at most 1.18 in the committed runs.
     :param batch_size: States per training step, drawn from the memory.
     :param train_steps: Training steps per update.
     :param correlation_margin: ``validated`` needs the network's (averaged) correlation with fresh scores to be
