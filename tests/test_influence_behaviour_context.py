@@ -82,13 +82,13 @@ def test_scic_gives_each_transition_its_age_in_the_buffer() -> None:
     buffer = model.replay_buffer
     assert buffer.n_added == 200
     batch = buffer._get_samples(np.array([0, 99, 199]))
-    age = model.intrinsic_reward._behaviour_context(batch, model)
+    age = model.intrinsic_reward._behaviour_context(model.intrinsic_reward._insertion_of(batch, model), model)
     assert age is not None
     # Ages in env steps (199, 100 and 0 steps ago) over the oldest one held.
     th.testing.assert_close(age.squeeze(1), th.tensor([1.0, 100 / 199, 0.0]))
     off = SCICMADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", behaviour_context=False, n_samples=8, **FAST)
     assert off.intrinsic_reward.estimator.forward_model.context_dim == 0
-    assert off.intrinsic_reward._behaviour_context(batch, off) is None
+    assert off.intrinsic_reward._behaviour_context(off.intrinsic_reward._insertion_of(batch, off), off) is None
 
 
 def test_a_file_without_the_new_parts_loads_as_it_was_trained(tmp_path: pathlib.Path) -> None:

@@ -190,6 +190,6 @@ def test_scic_holds_out_whole_blocks_of_its_buffer():
     )
     model.learn(120)
     batch = model.replay_buffer.sample(120)
-    heldout = model.intrinsic_reward._heldout(batch, model)
+    heldout = model.intrinsic_reward._heldout(model.intrinsic_reward._insertion_of(batch, model))
     block = model.replay_buffer.insertion_of(batch.indices.cpu().numpy()) // HELDOUT_BLOCK
     th.testing.assert_close(heldout.cpu(), heldout_groups(th.as_tensor(block), 0.1))

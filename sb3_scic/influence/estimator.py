@@ -483,12 +483,15 @@ class CausalInfluenceEstimator(nn.Module):
         validation = self.action_validation
         info: dict[str, float] = {}
         if validation is not None:
-            key = validation.membership_key(obs, actions, next_obs)
             if heldout is None:
+                key = validation.membership_key(obs, actions, next_obs)
                 heldout = key < validation.heldout_fraction
+                key = key[heldout]
+            else:  # the key then only identifies the held-out transitions (no duplicates kept)
+                key = validation.membership_key(obs[heldout], actions[heldout], next_obs[heldout])
             if context is None:
                 context = th.zeros(obs.shape[0], forward_model.context_dim, device=obs.device)
-            validation.add(key[heldout], obs[heldout], actions[heldout], next_obs[heldout], context[heldout])
+            validation.add(key, obs[heldout], actions[heldout], next_obs[heldout], context[heldout])
             kept = ~heldout
             obs, actions, next_obs, context = obs[kept], actions[kept], next_obs[kept], context[kept]
         batch_size = obs.shape[0]

@@ -273,13 +273,14 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
             if k > 0:
                 batch = model.replay_buffer.sample(replay_data.observations.shape[0], env=model._vec_normalize_env)
             acts = actions if k == 0 else model.policy.critic_actions(batch.actions)
+            inserted = self._insertion_of(batch, model)
             logs = self.estimator.train_step(
                 batch.observations,
                 acts,
                 batch.next_observations,
                 action_pool=acts if buffer_pool else None,
-                context=self._behaviour_context(batch, model),
-                heldout=self._heldout(batch, model),
+                context=self._behaviour_context(inserted, model),
+                heldout=self._heldout(inserted),
             )
             self.estimator_updates += 1
         for key, value in logs.items():
@@ -306,28 +307,36 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
             bonus = bonus.clamp(0.0, config.bonus_clip)
         return bonus
 
-    def _heldout(self, batch: MultiAgentReplayBufferSamples, model: MADDPG) -> th.Tensor | None:
+    def _insertion_of(self, batch: MultiAgentReplayBufferSamples, model: MADDPG) -> np.ndarray | None:
+        """When each sampled transition was written into the buffer, if the buffer records it (one host sync)."""
+        assert self.estimator is not None
+        if self.estimator.forward_model.context_dim == 0 and self.estimator.action_validation is None:
+            return None
+        buffer = model.replay_buffer
+        if not isinstance(buffer, MultiAgentReplayBuffer):
+            return None
+        return buffer.insertion_of(batch.indices.cpu().numpy())
+
+    def _heldout(self, inserted: np.ndarray | None) -> th.Tensor | None:
         """Transitions the forward models hold out for validation: whole blocks of the buffer's insertion order."""
         assert self.estimator is not None
         validation = self.estimator.action_validation
-        buffer = model.replay_buffer
-        if validation is None or not isinstance(buffer, MultiAgentReplayBuffer):
+        if validation is None or inserted is None:
             return None  # the estimator's own hash of each transition decides
-        block = th.as_tensor(buffer.insertion_of(batch.indices.cpu().numpy()) // HELDOUT_BLOCK)
+        block = th.as_tensor(inserted // HELDOUT_BLOCK)
         return heldout_groups(block, validation.heldout_fraction).to(self.estimator.device)
 
-    def _behaviour_context(self, batch: MultiAgentReplayBufferSamples, model: MADDPG) -> th.Tensor | None:
+    def _behaviour_context(self, inserted: np.ndarray | None, model: MADDPG) -> th.Tensor | None:
         """Age of each transition in the buffer, ``(B, 1)``: 0 for the newest, 1 for the oldest it holds."""
         assert self.estimator is not None
         if self.estimator.forward_model.context_dim == 0:
             return None
         buffer = model.replay_buffer
-        if not isinstance(buffer, MultiAgentReplayBuffer):
+        if inserted is None or not isinstance(buffer, MultiAgentReplayBuffer):
             raise ValueError(
                 f"behaviour_context needs the model's MultiAgentReplayBuffer (it records when each slot was "
                 f"written), got {type(buffer).__name__}; pass behaviour_context=False"
             )
-        inserted = buffer.insertion_of(batch.indices.cpu().numpy())
         span = max(1, min(buffer.n_added, buffer.buffer_size) - 1)
         age = (buffer.n_added - 1 - inserted) / span
         return th.as_tensor(age, dtype=th.float32, device=self.estimator.device).unsqueeze(1)
