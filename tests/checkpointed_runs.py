@@ -27,8 +27,8 @@ class Interrupted:
 
 def interrupt_and_resume(open_run: Callable[[Path], ExperimentRun], tmp_path: Path, checkpoint_steps: int) -> Interrupted:
     """
-    Train the first chunk of a run in ``tmp_path / "resumed"``, checkpoint it, drop it, and load the
-    checkpoint into a new run of the same folder (not yet trained further).
+    Train the first chunk of a run in ``tmp_path / "resumed"`` (which writes its checkpoint), drop it, and
+    resume a new run of the same folder from that checkpoint (not yet trained further).
 
     :param open_run: opens the run in a folder
     :param tmp_path: the test's folder
@@ -37,12 +37,9 @@ def interrupt_and_resume(open_run: Callable[[Path], ExperimentRun], tmp_path: Pa
     first = open_run(tmp_path / "resumed")
     first.train_chunk()  # up to the first checkpoint, then the process "dies"
     assert first.timesteps == checkpoint_steps and not first.finished
-    checkpoint = tmp_path / "checkpoint"
-    checkpoint.mkdir()
-    first.save(checkpoint)
     eval_rows, episode_rows = list(first.eval_rows), list(first.episode_rows)
     del first
     resumed = open_run(tmp_path / "resumed")
-    resumed.load(checkpoint)
+    assert resumed.resume() is not None
     assert resumed.timesteps == checkpoint_steps
     return Interrupted(eval_rows, episode_rows, resumed)

@@ -45,7 +45,8 @@ def test_ablation_and_alpha_grids_are_figure_5() -> None:
     assert [run.hyperparams() for run in alpha] == [{"alpha": a} for a in (0, 0.001, 0.01, 0.1, 0.5)]
     assert ALPHAS == (0.0, 0.001, 0.01, 0.1, 0.5)
     assert {run.method for run in alpha} == {"scic_maddpg"} and {run.timesteps for run in alpha} == {1000}
-    assert [run.group for run in alpha] == ["alpha=0", "alpha=0.001", "alpha=0.01", "alpha=0.1", "alpha=0.5"]
+    assert [run.group for run in alpha] == [f"SCIC-MADDPG, alpha={a}" for a in ("0", "0.001", "0.01", "0.1", "0.5")]
+    assert GRIDS["alpha"].reference() == "SCIC-MADDPG, alpha=0"  # no bonus
 
 
 def test_quick_grid_defaults() -> None:
@@ -98,3 +99,76 @@ def test_checkpoints_fit_the_default_schedule() -> None:
         # Checkpoints fall on evaluations, and the quick runs end on one.
         assert grid.checkpoint_freq % RunSettings.eval_freq == 0
     assert QUICK_TIMESTEPS % GRIDS["quick"].checkpoint_freq == 0
+
+
+def test_influence_grid_is_the_study() -> None:
+    from sb3_scic.experiments.grids import INFLUENCE_ALPHA
+
+    runs = expand_grid("influence")
+    assert len(runs) == 5 * (4 + 3)
+    arms = sorted({(run.task, run.method, run.alpha, run.timesteps, run.n_eval_episodes) for run in runs}, key=str)
+    pp3, line3 = "sb3_scic/PredatorPrey3-v0", "sb3_scic/Line3-v0"
+    assert arms == sorted(
+        [
+            (pp3, "maddpg", None, 1_000_000, 100),
+            (pp3, "scic_maddpg", 0.01, 1_000_000, 100),
+            (pp3, "scic_maddpg", INFLUENCE_ALPHA, 1_000_000, 100),
+            (pp3, "scic_literal", 0.01, 1_000_000, 100),
+            (line3, "maddpg", None, 300_000, 10),
+            (line3, "scic_maddpg", INFLUENCE_ALPHA, 300_000, 10),
+            (line3, "scic_literal", 0.01, 300_000, 10),
+        ],
+        key=str,
+    )
+    assert {run.seed for run in runs} == {0, 1, 2, 3, 4}
+    assert GRIDS["influence"].reference() == "MADDPG"
+
+
+def test_quick_grid_scic_gets_a_bonus_within_its_steps() -> None:
+    scic = next(run for run in expand_grid("quick") if run.method == "scic_maddpg")
+    # 50k steps after a 25,600-step warm-up leave 976 updates: the bonus must start well before that.
+    assert scic.hyperparams()["bonus_warmup_updates"] < 976 - 100
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"tasks": ["PredatorPrey9"], "methods": ["maddpg"]}, "unknown task 'PredatorPrey9'; the tasks are"),
+        ({"tasks": ["Line3"], "methods": ["scic"]}, "unknown method 'scic'; the methods are"),
+        ({"tasks": ["Line3"], "methods": ["maddpg"], "alphas": [0.1]}, "alphas apply to the SCIC methods"),
+        ({"tasks": ["Line3"], "methods": ["scic_maddpg"], "alphas": [-1.0]}, "alphas must be finite numbers >= 0"),
+        ({"tasks": ["Line3"], "methods": ["maddpg"], "timesteps": 2.5}, "timesteps must be a positive integer"),
+        ({"tasks": ["Line3"], "methods": ["maddpg"], "seeds": 0}, "seeds must be a positive integer"),
+        ({"tasks": [], "methods": ["maddpg"]}, "needs --tasks and --methods"),
+    ],
+)
+def test_custom_grid_names_each_bad_value(kwargs: dict, message: str) -> None:
+    from sb3_scic.experiments.grids import custom_grid
+
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        custom_grid("mine", **kwargs)
+    with pytest.raises(ValueError, match="predefined grid 'quick'"):
+        custom_grid("quick", ["Line3"], ["maddpg"])
+
+
+def test_grid_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from sb3_scic.experiments.grids import expand, grid_from_file
+
+    path = tmp_path / "g.yml"
+    path.write_text(
+        "name: pp3\nseeds: 2\narms:\n  - {tasks: [PredatorPrey3], methods: [maddpg], timesteps: 2e5}\n"
+        "  - {tasks: PredatorPrey3, methods: [scic_maddpg], alphas: [0.01, 1.0], timesteps: 2e5}\n"
+    )
+    grid = grid_from_file(path)
+    runs = expand(grid)
+    assert [(run.method, run.alpha, run.seed) for run in runs] == [
+        ("maddpg", None, 0), ("maddpg", None, 1), ("scic_maddpg", 0.01, 0), ("scic_maddpg", 0.01, 1),
+        ("scic_maddpg", 1.0, 0), ("scic_maddpg", 1.0, 1),
+    ]  # fmt: skip
+    assert {run.timesteps for run in runs} == {200_000} and grid.reference() == "MADDPG"
+    path.write_text("name: x\narms:\n  - {tasks: [Line3], methods: [maddpg], steps: 10}\n")
+    with pytest.raises(ValueError, match=r"arm 0: unknown key\(s\) \['steps'\]; the keys are"):
+        grid_from_file(path)
+    path.write_text("name: x\nseed: 3\narms: []\n")
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['seed'\]"):
+        grid_from_file(path)

@@ -20,8 +20,8 @@ TASK = "sb3_scic/Navigation3-v0"  # dense rewards: every episode's return differ
 # Tiny runs in the joint methods' units (converted for IndependentTD3): updates from joint step 100, one
 # rollout of 100 vector steps between updates.
 SMALL = {"batch_size": 32, "learning_starts": 100, "buffer_size": 2_000, "train_freq": 100}
-SETTINGS = RunSettings(eval_freq=100, eval_episodes=2, checkpoint_freq=200, hyperparams=SMALL)
-SPEC = RunSpec("quick", TASK, "independent", seed=4, timesteps=400)
+SETTINGS = RunSettings(eval_freq=100, checkpoint_freq=200, hyperparams=SMALL)
+SPEC = RunSpec("quick", TASK, "independent", seed=4, timesteps=400, eval_episodes=2)
 
 
 @pytest.mark.parametrize("grid", ["quick", "paper"])
@@ -77,8 +77,12 @@ def test_interrupted_independent_run_resumes_to_the_same_end(tmp_path: Path) -> 
     episode_steps = [25 * (k + 1) for k in range(16)]
     assert [row["timesteps"] for row in resumed.episode_rows] == episode_steps
     assert [row["timesteps"] for row in straight.episode_rows] == episode_steps
+    # After the checkpoint too, bit for bit: the SuperSuit env's state is in the checkpoint.
     for name in ("evaluations.csv", "episodes.csv"):
-        assert len(read_csv(tmp_path / "resumed" / name)) == len(read_csv(tmp_path / "straight" / name))
+        strip = [{k: repr(v) for k, v in row.items() if k != "wall_time_s"} for row in read_csv(tmp_path / "resumed" / name)]
+        assert strip == [
+            {k: repr(v) for k, v in row.items() if k != "wall_time_s"} for row in read_csv(tmp_path / "straight" / name)
+        ]
     assert [row["timesteps"] for row in read_csv(tmp_path / "resumed" / "evaluations.csv")] == expected_steps
     assert (tmp_path / "resumed" / "final_model.zip").is_file()
     assert any((tmp_path / "resumed" / "tensorboard").rglob("events.out.tfevents*"))
@@ -88,8 +92,8 @@ def test_interrupted_independent_run_resumes_to_the_same_end(tmp_path: Path) -> 
 def test_eval_rows_at_joint_steps_with_the_baselines_greedy_return(tmp_path: Path) -> None:
     # Two copies of the game: each vector step is 2 joint steps (6 agent transitions).
     hyperparams = {**SMALL, "n_envs": 2, "train_freq": 50, "learning_starts": 50}
-    spec = RunSpec("quick", TASK, "independent", seed=1, timesteps=200)
-    settings = RunSettings(100, 3, 200, eval_seed=123, hyperparams=hyperparams)
+    spec = RunSpec("quick", TASK, "independent", seed=1, timesteps=200, eval_episodes=3)
+    settings = RunSettings(100, 200, eval_seed=123, hyperparams=hyperparams)
     run = create_run(spec, tmp_path / "run", settings)
     # The row of step 0 is the baseline's greedy return on the grid's evaluation seeds 123, 124, 125.
     direct = independent_greedy_returns(run.model, TASK, 3, seed=123)
@@ -107,9 +111,9 @@ def test_episode_returns_are_the_joint_envs_returns(tmp_path: Path) -> None:
     # joint env's, the team-mean reward per step summed over the episode. mpe2's reward adds each agent's own
     # collision penalty, so the agents' returns differ and one agent's return is not the team's.
     env_kwargs = {"reward": "mpe2"}
-    spec = RunSpec("quick", TASK, "independent", seed=7, timesteps=100)
+    spec = RunSpec("quick", TASK, "independent", seed=7, timesteps=100, eval_episodes=2)
     hyperparams = {**SMALL, "n_envs": 2, "train_freq": 25, "learning_starts": 50, "env_kwargs": env_kwargs}
-    run = create_run(spec, tmp_path / "run", RunSettings(50, 1, 100, hyperparams=hyperparams))
+    run = create_run(spec, tmp_path / "run", RunSettings(50, 100, hyperparams=hyperparams))
     sent: list[np.ndarray] = []
     step_async = run.env.step_async
 

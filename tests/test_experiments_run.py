@@ -15,8 +15,8 @@ from sb3_scic.experiments.run import ExperimentRun, RunSettings, atomic_write, r
 # Tiny runs: 400 env steps (16 episodes of 25), updates from step 100, one every 100 steps (set here: the
 # tests rely on a step-unit train_freq, whatever the zoo config says).
 SMALL = {"batch_size": 32, "learning_starts": 100, "buffer_size": 2_000, "train_freq": 100}
-SETTINGS = RunSettings(eval_freq=100, eval_episodes=2, checkpoint_freq=200, hyperparams=SMALL)
-SPEC = RunSpec("quick", "sb3_scic/Navigation3-v0", "maddpg", seed=4, timesteps=400)
+SETTINGS = RunSettings(eval_freq=100, checkpoint_freq=200, hyperparams=SMALL)
+SPEC = RunSpec("quick", "sb3_scic/Navigation3-v0", "maddpg", seed=4, timesteps=400, eval_episodes=2)
 
 
 def test_interrupted_run_resumes_to_the_same_end(tmp_path: Path) -> None:
@@ -25,8 +25,7 @@ def test_interrupted_run_resumes_to_the_same_end(tmp_path: Path) -> None:
     stopped = interrupt_and_resume(lambda folder: ExperimentRun(SPEC, folder, SETTINGS), tmp_path, 200)
     resumed, rows_at_checkpoint = stopped.resumed, stopped.eval_rows
     assert resumed.model.replay_buffer is not None and resumed.model.replay_buffer.size() == 200
-    # The configured 2000 is capped to the run's 400 steps: a buffer that never wraps trains the same.
-    assert resumed.model.buffer_size == straight.model.buffer_size == 400
+    assert resumed.model.buffer_size == straight.model.buffer_size == 2_000
     train(resumed)
 
     assert resumed.timesteps == straight.timesteps == 400
@@ -37,10 +36,14 @@ def test_interrupted_run_resumes_to_the_same_end(tmp_path: Path) -> None:
     assert [r["mean_return"] for r in resumed.eval_rows[:3]] == [r["mean_return"] for r in rows_at_checkpoint]
     assert [r["mean_return"] for r in straight.eval_rows[:3]] == [r["mean_return"] for r in rows_at_checkpoint]
     assert len(resumed.episode_rows) == len(straight.episode_rows) == 16
-    # The files of the run folder say the same.
+    # After the checkpoint too: the resumed run is the uninterrupted one, bit for bit (env, action-space and
+    # sampler random states, current observations and open episodes are in the checkpoint).
+    # repr: NaN (no training episode yet) compares equal to itself
+    strip = lambda rows: [{k: repr(v) for k, v in row.items() if k != "wall_time_s"} for row in rows]  # noqa: E731
+    assert strip(resumed.eval_rows) == strip(straight.eval_rows)
+    assert strip(resumed.episode_rows) == strip(straight.episode_rows)
     for name in ("evaluations.csv", "episodes.csv"):
-        written = read_csv(tmp_path / "resumed" / name)
-        assert len(written) == len(read_csv(tmp_path / "straight" / name))
+        assert strip(read_csv(tmp_path / "resumed" / name)) == strip(read_csv(tmp_path / "straight" / name))
     assert [row["timesteps"] for row in read_csv(tmp_path / "resumed" / "evaluations.csv")] == expected_steps
     assert (tmp_path / "resumed" / "final_model.zip").is_file()
     assert any((tmp_path / "resumed" / "tensorboard").rglob("events.out.tfevents*"))
@@ -74,8 +77,8 @@ def test_evaluation_is_greedy_on_fixed_seeds(tmp_path: Path) -> None:
 def test_bad_settings() -> None:
     with pytest.raises(ValueError, match="checkpoint_freq"):
         RunSettings(eval_freq=300, checkpoint_freq=1000)
-    with pytest.raises(ValueError, match="eval_episodes"):
-        RunSettings(eval_episodes=0)
+    with pytest.raises(ValueError, match="eval_freq"):
+        RunSettings(eval_freq=0)
 
 
 def test_chunks_must_fit_train_freq(tmp_path: Path) -> None:

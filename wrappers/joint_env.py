@@ -111,6 +111,12 @@ class JointParallelEnv(gym.Env[np.ndarray, np.ndarray]):
         return tuple(getattr(self.parallel_env, "fixed_agent_ids", ()))
 
     @property
+    def view_radius(self) -> float | None:
+        """How far the learners see (Predator-Prey's predators), ``None`` when they see everything."""
+        scenario = getattr(self.parallel_env.unwrapped, "scenario", None)
+        return getattr(scenario, "view_radius", None)
+
+    @property
     def world(self) -> World:
         """The mpe2 ``World`` of the wrapped env (raises ``AttributeError`` for envs without one)."""
         world = getattr(self.parallel_env.unwrapped, "world", None)

@@ -199,7 +199,7 @@ class IndependentRun(ExperimentRun):
 
     def greedy_returns(self) -> np.ndarray:
         return independent_greedy_returns(
-            self.model, self.spec.task, self.settings.eval_episodes, self.settings.eval_seed, **self.env_kwargs
+            self.model, self.spec.task, self.spec.n_eval_episodes, self.settings.eval_seed, **self.env_kwargs
         )
 
     def learn(self, timesteps: int, callback: list[BaseCallback]) -> None:

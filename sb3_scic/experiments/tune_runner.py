@@ -1,31 +1,48 @@
-"""Run a grid on Ray Tune: one trial per run, a checkpoint per chunk, resumable by re-running the command.
+"""Run a grid on Ray Tune: one trial per unfinished run, each run checkpointing into its own folder.
+
+Ray Tune only schedules here. Every run keeps its state in its own folder (``<out>/runs/<grid>/<run id>``:
+CSVs, ``run.json``, ``checkpoints/``), so re-running the same command continues exactly where the last one
+stopped, whatever happened to Tune's own folder: a finished run (its ``run.json`` says so, for as many env
+steps as asked) is skipped, any other continues from its newest intact checkpoint, or starts.
 
 Without an address a local Ray instance is started (one run per CPU core unless ``max_concurrent`` says
-otherwise); with one, the grid joins that cluster and ``out`` must be storage every node sees. Re-running the
-same command on the same ``out`` restores the Tune experiment: finished trials are not run again,
-interrupted and failed ones continue from their last checkpoint.
+otherwise); with one, the grid joins that cluster and ``out`` must be storage every node sees. A lock file in
+``out`` keeps two commands from training the same runs at once.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
 import os
+import socket
+import subprocess
+import time
 import traceback
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import torch as th
 
-from sb3_scic.experiments.grids import RunSpec
+from sb3_scic.experiments.grids import Grid, RunSpec
 from sb3_scic.experiments.independent_run import create_run
-from sb3_scic.experiments.run import RunSettings, atomic_write
+from sb3_scic.experiments.run import RunSettings, atomic_write, complete_checkpoints
 
 # Tune's classic reporter prints the table of pending / running / terminated / error trials with the
 # metric columns asked for; the newer console output ignores ``progress_reporter``.
 os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
 
 from ray import tune
+
+#: Seconds to wait for a Ray cluster given by ``--address HOST:PORT`` to answer.
+ADDRESS_TIMEOUT_S = 30.0
+
+
+class GridError(ValueError):
+    """A grid that cannot run as asked (the message says why and what to do)."""
 
 
 def run_dir(out: Path, spec: RunSpec) -> Path:
@@ -34,13 +51,14 @@ def run_dir(out: Path, spec: RunSpec) -> Path:
 
 
 class GridTrainable(tune.Trainable):
-    """A run of the grid as a Ray Tune trainable: one iteration trains up to the next checkpoint."""
+    """A run of the grid as a Ray Tune trainable: one iteration trains up to the run's next checkpoint."""
 
     def setup(self, config: dict[str, Any]) -> None:
         th.set_num_threads(1)
         spec = RunSpec.from_dict(config["spec"])
         self.folder = run_dir(Path(config["out"]), spec)
         self.run = self._guarded(lambda: create_run(spec, self.folder, RunSettings(**config["settings"])))
+        self._guarded(self.run.resume)
 
     def _guarded(self, call: Any) -> Any:
         # The traceback also goes to the run's own folder, next to its CSVs.
@@ -55,12 +73,12 @@ class GridTrainable(tune.Trainable):
         (self.folder / "error.txt").unlink(missing_ok=True)
         return result
 
+    # The run checkpoints itself after every chunk; Tune's checkpoints are not used.
     def save_checkpoint(self, checkpoint_dir: str) -> None:
-        self.run.save(Path(checkpoint_dir))
+        return None
 
     def load_checkpoint(self, checkpoint: str | dict[str, Any] | None) -> None:
-        assert isinstance(checkpoint, str)
-        self.run.load(Path(checkpoint))
+        return None
 
 
 @dataclasses.dataclass
@@ -71,23 +89,126 @@ class GridReport:
     :param finished: run ids that ended with all their env steps
     :param failed: run id -> traceback of the runs that failed
     :param missing: method name -> why it could not run (its runs were not started)
+    :param skipped: run ids that were already finished before this call
+    :param unfinished: run ids that neither finished nor failed (the call was interrupted)
     """
 
     finished: list[str]
     failed: dict[str, str]
     missing: dict[str, str]
+    skipped: list[str] = dataclasses.field(default_factory=list)
+    unfinished: list[str] = dataclasses.field(default_factory=list)
 
 
-def _finished(folder: Path) -> bool:
-    record = folder / "run.json"
-    return record.is_file() and bool(json.loads(record.read_text())["finished"])
+def run_state(out: Path, spec: RunSpec, settings: RunSettings) -> str:
+    """
+    Where a run stands, from its own files: ``"finished"``, ``"extend"`` (finished with fewer env steps than
+    ``spec`` asks, with its replay buffer kept), ``"resume"`` (has a checkpoint) or ``"new"``.
+
+    :raises GridError: when the run folder holds a run of other settings, or a finished run that cannot be
+        extended exactly (its replay buffer was not kept)
+    """
+    folder = run_dir(out, spec)
+    record_path = folder / "run.json"
+    record = json.loads(record_path.read_text()) if record_path.is_file() else None
+    if record is not None and record.get("settings") not in (None, settings.record()):
+        raise GridError(
+            f"{folder} was trained with other settings ({record['settings']}, now {settings.record()}); "
+            "re-run with the same options or choose another --out"
+        )
+    if record is not None and record.get("finished") and (folder / "final_model.zip").is_file():
+        asked = record["total_timesteps"] if spec.timesteps is None else spec.timesteps
+        if asked == record["total_timesteps"]:
+            return "finished"
+        if asked < record["total_timesteps"]:
+            raise GridError(f"{spec.run_id} is finished with {record['total_timesteps']} env steps, more than {asked}")
+        checkpoints = complete_checkpoints(folder)
+        if not checkpoints or not (checkpoints[-1] / "replay_buffer.pkl").is_file():
+            raise GridError(
+                f"{spec.run_id} finished at {record['total_timesteps']} env steps without keeping its replay buffer, "
+                f"so it cannot be extended to {asked} exactly; train grids you mean to extend with --keep-replay-buffer"
+            )
+        return "extend"
+    return "resume" if complete_checkpoints(folder) else "new"
 
 
-def _grid_record(runs: list[RunSpec], settings: RunSettings) -> dict[str, Any]:
-    return {"runs": [run.to_dict() for run in runs], "settings": dataclasses.asdict(settings)}
+def _grid_record(grid: Grid, runs: list[RunSpec], settings: RunSettings, missing: dict[str, str]) -> dict[str, Any]:
+    return {
+        "grid": grid.definition(),
+        "runs": [{**run.to_dict(), "run_id": run.run_id, "group": run.group} for run in runs],
+        "settings": settings.record(),
+        "code": code_version(),
+        "missing": missing,
+    }
+
+
+def code_version() -> dict[str, Any]:
+    """The commit of the checkout this package runs from, and whether it has uncommitted changes."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True, timeout=30
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=30,
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": commit, "dirty": bool(status.strip())}
+
+
+@contextlib.contextmanager
+def out_lock(out: Path) -> Iterator[None]:
+    """
+    Hold an exclusive lock on ``out`` for as long as the grid runs.
+
+    :raises GridError: when another command holds it
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / ".lock"
+    with path.open("a+") as handle:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise GridError(f"another command is running a grid on --out {out} ({holder}); wait for it to end") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+
+
+def check_address(address: str, timeout: float = ADDRESS_TIMEOUT_S) -> None:
+    """
+    Check that something listens at ``HOST:PORT`` before Ray is asked to join it (Ray waits for good).
+
+    :param address: ``auto`` (Ray finds the local cluster itself) or ``HOST:PORT``
+    :param timeout: seconds to wait for a connection
+    :raises GridError: when nothing answers
+    """
+    if address == "auto":
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise GridError(f"--address must be 'auto' or HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as error:
+        raise GridError(f"no Ray cluster answers at --address {address} within {timeout:g} s ({error})") from None
 
 
 def run_grid(
+    grid: Grid,
     runs: list[RunSpec],
     out: Path,
     settings: RunSettings,
@@ -98,9 +219,10 @@ def run_grid(
     verbose: int = 1,
 ) -> GridReport:
     """
-    Train the runs of one grid on Ray Tune, resuming what an earlier call left.
+    Train the runs of one grid on Ray Tune, going on from what an earlier call left.
 
-    :param runs: the runs (all of the same grid; runs of missing methods left out)
+    :param grid: the grid's definition (written to ``grid.json``)
+    :param runs: its runs (runs of missing methods left out)
     :param out: output folder (shared storage on a cluster)
     :param settings: evaluation and checkpoint settings
     :param missing: methods that could not run, recorded with the grid
@@ -108,77 +230,87 @@ def run_grid(
     :param max_concurrent: at most this many runs at once (default: as many as there are CPUs)
     :param num_cpus: CPUs of the local instance (default: all of the machine)
     :param verbose: Tune's verbosity (1: the progress table)
-    :return: what finished, failed or was missing
+    :return: what finished, failed, was skipped or left unfinished
+    :raises GridError: for a grid that cannot run as asked, before anything trains
     """
+
+    if any(run.grid != grid.name for run in runs):
+        raise GridError(f"runs must all belong to grid {grid.name!r}")
+    if max_concurrent is not None and max_concurrent < 1:
+        raise GridError(f"--max-concurrent must be at least 1, got {max_concurrent}")
+    out = out.resolve()
+    if address is not None:
+        check_address(address)
+    with out_lock(out):
+        states = {run.run_id: run_state(out, run, settings) for run in runs}
+        record_path = out / "runs" / grid.name / "grid.json"
+        record = _grid_record(grid, runs, settings, dict(missing or {}))
+        atomic_write(record_path, lambda tmp: tmp.write_text(json.dumps(record, indent=2)))
+        skipped = sorted(run_id for run_id, state in states.items() if state == "finished")
+        todo = [run for run in runs if states[run.run_id] != "finished"]
+        if todo:
+            _start_ray(address, num_cpus, verbose)
+            _fit(grid.name, todo, out, settings, max_concurrent, verbose)
+        return _report(runs, out, settings, skipped, dict(missing or {}))
+
+
+def _start_ray(address: str | None, num_cpus: int | None, verbose: int) -> None:
     import ray
 
-    grids = {run.grid for run in runs}
-    if len(grids) != 1:
-        raise ValueError(f"runs must all belong to one grid, got {sorted(grids)}")
-    grid = grids.pop()
-    out = out.resolve()
-    record = _grid_record(runs, settings)
-    record_path = out / "runs" / grid / "grid.json"
-    if record_path.is_file():
-        earlier = json.loads(record_path.read_text())
-        if {k: earlier[k] for k in ("runs", "settings")} != json.loads(json.dumps(record)):
-            raise ValueError(
-                f"--out {out} already holds a {grid!r} grid with other runs or settings ({record_path}); "
-                "re-run it with the same options or choose another --out"
-            )
-    atomic_write(record_path, lambda tmp: tmp.write_text(json.dumps({**record, "missing": missing or {}}, indent=2)))
-
-    if not ray.is_initialized():
-        if address is None:
-            # Workers import this checkout's sb3_scic, not another copy installed in the environment.
-            root = str(Path(__file__).resolve().parents[2])
-            os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=verbose > 1)
-        else:
-            ray.init(address=address, log_to_driver=verbose > 1)
-
-    storage = str(out / "tune")
-    experiment = os.path.join(storage, grid)
-    trainable = tune.with_resources(GridTrainable, {"cpu": 1})
-    if tune.Tuner.can_restore(experiment):
-        tuner = tune.Tuner.restore(experiment, trainable=trainable, resume_unfinished=True, resume_errored=True)
+    if ray.is_initialized():
+        return
+    if address is None:
+        # Workers import this checkout's sb3_scic, not another copy installed in the environment.
+        root = str(Path(__file__).resolve().parents[2])
+        os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=verbose > 1)
     else:
-        param_space = {
-            "spec": tune.grid_search([{**run.to_dict(), "run_id": run.run_id} for run in runs]),
-            "settings": dataclasses.asdict(settings),
-            "out": str(out),
-        }
-        reporter = tune.CLIReporter(
-            metric_columns={"env_steps": "env steps", "eval_return": "eval return"},
-            parameter_columns={"spec/run_id": "run"},
-            max_column_length=40,
-            max_report_frequency=30,
-        )
-        tuner = tune.Tuner(
-            trainable,
-            param_space=param_space,
-            tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, reuse_actors=False),
-            run_config=tune.RunConfig(
-                name=grid,
-                storage_path=storage,
-                verbose=verbose,
-                progress_reporter=reporter,
-                failure_config=tune.FailureConfig(max_failures=0),
-                checkpoint_config=tune.CheckpointConfig(num_to_keep=2, checkpoint_frequency=1, checkpoint_at_end=True),
-            ),
-        )
-    results = tuner.fit()
-    # Each run's folder says how it ended (the trainable writes error.txt with the traceback); a trial that
-    # died without one (a killed worker) is reported with Tune's own error.
-    failed = {}
+        ray.init(address=address, log_to_driver=verbose > 1)
+
+
+def _fit(
+    name: str, runs: list[RunSpec], out: Path, settings: RunSettings, max_concurrent: int | None, verbose: int
+) -> None:
+    param_space = {
+        "spec": tune.grid_search([{**run.to_dict(), "run_id": run.run_id} for run in runs]),
+        "settings": dataclasses.asdict(settings),
+        "out": str(out),
+    }
+    reporter = tune.CLIReporter(
+        metric_columns={"env_steps": "env steps", "eval_return": "eval return"},
+        parameter_columns={"spec/run_id": "run"},
+        max_column_length=40,
+        max_report_frequency=30,
+    )
+    tuner = tune.Tuner(
+        tune.with_resources(GridTrainable, {"cpu": 1}),
+        param_space=param_space,
+        tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, reuse_actors=False),
+        run_config=tune.RunConfig(
+            # A new Tune experiment per call: what to train comes from the runs' own folders.
+            name=f"{name}-{time.strftime('%Y%m%d-%H%M%S')}",
+            storage_path=str(out / "tune"),
+            verbose=verbose,
+            progress_reporter=reporter,
+            failure_config=tune.FailureConfig(max_failures=0),
+            checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=0, checkpoint_at_end=False),
+        ),
+    )
+    tuner.fit()
+
+
+def _report(runs: list[RunSpec], out: Path, settings: RunSettings, skipped: list[str], missing: dict[str, str]) -> GridReport:
+    # Each run's folder says how it ended: run.json (finished) or error.txt (the traceback).
+    failed, finished, unfinished = {}, [], []
     for run in runs:
-        error_file = run_dir(out, run) / "error.txt"
-        if error_file.is_file():
-            failed[run.run_id] = error_file.read_text()
-    for index in range(len(results)):
-        result = results[index]
-        config = result.config or {}
-        if result.error is not None and "spec" in config and config["spec"]["run_id"] not in failed:
-            failed[config["spec"]["run_id"]] = str(result.error)
-    finished = [run.run_id for run in runs if run.run_id not in failed and _finished(run_dir(out, run))]
-    return GridReport(finished=sorted(finished), failed=failed, missing=dict(missing or {}))
+        folder = run_dir(out, run)
+        if (folder / "error.txt").is_file():
+            failed[run.run_id] = (folder / "error.txt").read_text()
+        elif run_state(out, run, settings) == "finished":
+            if run.run_id not in skipped:
+                finished.append(run.run_id)
+        else:
+            unfinished.append(run.run_id)
+    return GridReport(
+        finished=sorted(finished), failed=failed, missing=missing, skipped=skipped, unfinished=sorted(unfinished)
+    )

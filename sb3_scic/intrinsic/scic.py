@@ -12,6 +12,7 @@ import torch as th
 from sb3_scic.influence import ESTIMATORS, INTERVENTIONS, CausalInfluenceEstimator
 from sb3_scic.influence.action_validation import heldout_groups
 from sb3_scic.influence.amortized import AmortizedInfluence
+from sb3_scic.intrinsic.bonus_accounting import BonusAccounting, ViewGeometry, account_batch
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
 
@@ -187,6 +188,10 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
         # A tensor so that SCICMADDPG saves it beside the estimator's weights: after a load, the
         # warm-up continues from where it was instead of starting again.
         self.estimator_updates = th.zeros((), dtype=th.int64)
+        #: Sums of the bonus / extrinsic accounting since a grid run's last evaluation point (``bonus.csv``).
+        self.accounting = BonusAccounting()
+        self._geometry: ViewGeometry | None = None
+        self._geometry_read = False
 
     @property
     def n_estimator_updates(self) -> int:
@@ -305,7 +310,30 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
         bonus = config.alpha * ci.sum(dim=2).to(replay_data.rewards.device)
         if config.bonus_clip is not None:
             bonus = bonus.clamp(0.0, config.bonus_clip)
+        self._account(bonus, ci, replay_data, model)
         return bonus
+
+    def view_geometry(self, model: MADDPG) -> ViewGeometry | None:
+        """The view radius of the model's task (``None`` off Predator-Prey), read once from its env."""
+        if not self._geometry_read and model.env is not None:
+            try:
+                radius = model.env.get_attr("view_radius", indices=0)[0]
+            except AttributeError:  # an env of another kind: no view split
+                radius = None
+            self._geometry = None if radius is None else ViewGeometry(float(radius))
+            self._geometry_read = True
+        return self._geometry
+
+    def _account(self, bonus: th.Tensor, ci: th.Tensor, replay_data: MultiAgentReplayBufferSamples, model: MADDPG) -> None:
+        """Log the bonus next to the extrinsic reward, and the CI inside and outside the view radius."""
+        account = account_batch(bonus, replay_data.rewards, ci, replay_data.observations, self.view_geometry(model))
+        self.accounting.add(account)
+        model.logger.record("scic/bonus_per_step", account.bonus_per_step)
+        model.logger.record("scic/extrinsic_per_step", account.extrinsic_per_step)
+        model.logger.record("scic/bonus_to_extrinsic", account.bonus_to_extrinsic)
+        if account.n_inside or account.n_outside:
+            model.logger.record("scic/ci_inside_view", account.ci_inside_view)
+            model.logger.record("scic/ci_outside_view", account.ci_outside_view)
 
     def _insertion_of(self, batch: MultiAgentReplayBufferSamples, model: MADDPG) -> np.ndarray | None:
         """When each sampled transition was written into the buffer, if the buffer records it (one host sync)."""
