@@ -41,7 +41,8 @@ def test_run_reproduces_recorded_outputs(name: str) -> None:
         )
     assert name in RECORDED["runs"], f"run {name!r} is not recorded: rerun scripts/reference_outputs.py --write"
     outputs = reference_outputs.compute_run(name)
-    assert reference_outputs.differences({name: RECORDED["runs"][name]}, {name: outputs}) == []
+    lines = reference_outputs.differences({name: RECORDED["runs"][name]}, {name: outputs})
+    assert not lines, "entries differ from tests/data/reference_outputs.json:\n" + "\n".join(lines)
 
 
 def test_every_recorded_run_is_computed() -> None:
