@@ -75,6 +75,12 @@ def _check_optional_sizes(**sizes: int | None) -> None:
             raise ValueError(f"{name} must be positive or None, got {size}")
 
 
+def _check_flag(name: str, value: Any) -> None:
+    # A YAML string such as 'false' would be truthy: refused here rather than silently read as True.
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+
+
 class CausalInfluenceEstimator(nn.Module):
     """
     Situation-dependent causal influence between agents, from SCIC:
@@ -164,6 +170,10 @@ class CausalInfluenceEstimator(nn.Module):
         being exactly zero (slots of entities out of view, padding) next to the Gaussian of its non-zero
         values, and normalise with the statistics of non-zero values. A plain Gaussian on such slots
         invents influence (see ``sb3_scic.influence.forward_model``); ``False`` restores plain Gaussians.
+    :param clip_at_zero: Default of :meth:`influence`'s ``clip_at_zero``: whether each state's estimate is
+        clipped at 0 from below. ``False``: the plain Monte-Carlo value, unbiased where the true CI is 0
+        (see :meth:`influence`); ``True`` is the paper's estimator read literally (a mutual information
+        is non-negative).
     :param chunk_size: ``influence`` scores, and the statistics networks are trained on, this many
         states at a time (``N (N - 1) * chunk_size * K`` samples per chunk). ``None`` picks it from the
         device: each hidden tensor holds about half a million numbers on CPU (fastest there) and about
@@ -213,6 +223,7 @@ class CausalInfluenceEstimator(nn.Module):
         max_std: float = 10.0,
         clip_obs: float = 10.0,
         point_mass_at_zero: bool = True,
+        clip_at_zero: bool = False,
         chunk_size: int | None = None,
         context_dim: int = 0,
         seed: int | None = None,
@@ -236,6 +247,7 @@ class CausalInfluenceEstimator(nn.Module):
         _check_optional_sizes(
             forward_model_batch_size=forward_model_batch_size, mine_batch_size=mine_batch_size, chunk_size=chunk_size
         )
+        _check_flag("clip_at_zero", clip_at_zero)
         if not 0.0 < mine_moving_average_rate <= 1.0:
             raise ValueError(f"mine_moving_average_rate must be in (0, 1], got {mine_moving_average_rate}")
         if not forward_model_weight_decay >= 0.0:  # also rejects NaN
@@ -258,6 +270,7 @@ class CausalInfluenceEstimator(nn.Module):
         self.mine_batch_size = mine_batch_size
         self.mine_moving_average_rate = mine_moving_average_rate
         self.chunk_size = chunk_size
+        self.clip_at_zero = clip_at_zero
         self.statistics_residual_features = statistics_residual_features
         # The statistics network sees joint and marginal samples at once: twice the candidates.
         widths = [*forward_model_net_arch, *(2 * width for width in statistics_net_arch if estimator == "mine")]
@@ -390,7 +403,7 @@ class CausalInfluenceEstimator(nn.Module):
         return info
 
     @th.no_grad()
-    def influence(self, obs: th.Tensor, action_pool: th.Tensor | None = None, clip_at_zero: bool = False) -> th.Tensor:
+    def influence(self, obs: th.Tensor, action_pool: th.Tensor | None = None, clip_at_zero: bool | None = None) -> th.Tensor:
         """
         Causal influence of every agent on every other agent in the given situations.
 
@@ -403,7 +416,7 @@ class CausalInfluenceEstimator(nn.Module):
             can take below 0: clipping turns that noise into a positive bias wherever the true CI is near 0
             (on noise actions, MINE's mean per-state estimate is about 0 unclipped and 2.9e-4 nats clipped,
             ``benchmarks/spurious_influence.py --diagnose``), so averages (and regressions) of the
-            estimate should use ``clip_at_zero=False``.
+            estimate should use ``clip_at_zero=False``. ``None``: the estimator's ``clip_at_zero``.
         :return: ``(B, N, N)`` float tensor on the estimator's device whose entry ``[b, i, j]`` is
             ``CI^{ij} = I(S^j_{t+1}; A^i_t | S^i_t = obs[b, i])`` in nats, with a zero diagonal; non-negative
             with ``clip_at_zero``.
@@ -413,6 +426,8 @@ class CausalInfluenceEstimator(nn.Module):
             if action_pool is None:
                 raise ValueError("action_pool is required with intervention='buffer' (candidates come from it)")
             action_pool = self._check_action_pool(action_pool)
+        if clip_at_zero is None:
+            clip_at_zero = self.clip_at_zero
         batch_size = obs.shape[0]
         normalized_obs = self.forward_model.normalize_obs(obs)
         shift = self._sample_shift() if self.statistics_network is not None else 0
