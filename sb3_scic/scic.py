@@ -44,7 +44,8 @@ class SCICMADDPG(MADDPG):
     Every MADDPG argument is accepted (see :class:`sb3_scic.MADDPG`), and the SCIC arguments either as
     keywords (``SCICMADDPG("MlpPolicy", env, alpha=0.01, n_samples=64)``) or as one object
     (``scic=SCICConfig(...)``); they are the fields of :class:`sb3_scic.intrinsic.SCICConfig`, documented
-    there. ``model.scic`` holds them.
+    there. ``model.scic`` holds them. ``estimator_preset="literal"`` trains the estimator of the paper's method
+    section as written, without this project's six corrections (``sb3_scic.intrinsic.ESTIMATOR_PRESETS``).
 
     :param policy: the policy model to use (``"MlpPolicy"``)
     :param env: the environment to learn from (if registered in Gym, can be str)

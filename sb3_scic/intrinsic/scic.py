@@ -36,6 +36,79 @@ HELDOUT_BLOCK = 100
 SCORING_MODES = ("amortized", "exact")
 
 
+@dataclasses.dataclass(frozen=True)
+class EstimatorPreset:
+    """
+    One setting of the six switches by which SCIC's estimator here differs from the paper's method section.
+
+    :param estimator_kwargs: arguments of :class:`sb3_scic.influence.CausalInfluenceEstimator` that the preset sets
+    :param behaviour_context: the value of :attr:`SCICConfig.behaviour_context` that the preset gives when that
+        field is ``None``
+    """
+
+    estimator_kwargs: dict[str, Any]
+    behaviour_context: bool
+
+
+#: The values of :attr:`SCICConfig.estimator_preset`. ``"faithful"`` (the default) is this project's estimator, whose
+#: values are the defaults of :class:`CausalInfluenceEstimator` and of ``behaviour_context``; ``"literal"`` is the
+#: method section of the SCIC paper as written (Gaussian forward models fitted by maximum likelihood on the replay
+#: buffer, the statistics network ``T(s^i, a^i, s'^j)`` of MINE, each state's CI a mutual information, so >= 0).
+#: Everything else (candidates, batch sizes, warm-up, amortised scoring) is the same under both. A preset only
+#: sets defaults: a switch given explicitly (a key of ``estimator_kwargs``, or ``behaviour_context`` other than
+#: ``None``) wins over it, so ``estimator_preset="literal", estimator_kwargs={"point_mass_at_zero": True}`` is
+#: the literal estimator with one correction put back. The switches, faithful / literal, and why they differ
+#: (measurements on random-action data of ``benchmarks/spurious_influence.py`` unless said otherwise; README.md,
+#: "What SCIC's bonus measures", gives the tables):
+#:
+#: - ``point_mass_at_zero`` True / False: the paper assumes a normal transition distribution. Out-of-view slots
+#:   are exactly 0, and a Gaussian there puts its variance at the floor and reads tiny action-independent
+#:   wiggles of its mean as influence (``sb3_scic.influence.forward_model``): with the actions of
+#:   PredatorPrey3 replaced by independent noise (true CI 0), plain Gaussians kept 78 % of the CI (``gaussian_kl``).
+#: - ``forward_model_weight_decay`` 3.0 / 0.0: the paper names no regularisation of the forward models. Without
+#:   the decay of their action weights the noise actions kept 27 % of the recorded-action CI and Line3 (true CI 0)
+#:   reported 1.3 times PredatorPrey3's.
+#: - ``heldout_fraction`` 0.1 / 0.0: each pair's decay is chosen on transitions held out of the fit (not in the
+#:   paper; ``0`` keeps the fixed decay, here 0, so plain Adam). With one fixed decay Line3 still reported
+#:   0.0046 nats with ``gaussian_kl``, 67 % of PredatorPrey3's, and 0.0004 (7 %) with the validation, while
+#:   PredatorPrey3's CI inside the view went from 0.224 to 0.190 nats.
+#: - ``statistics_residual_features`` True / False: the paper's ``T`` reads ``(s^i, a^i, s'^j)`` only. Without the
+#:   residuals under the forward model, MINE found 0.004 nats inside PredatorPrey3's view radius after 2000
+#:   updates, 0.091 with them, against 0.22 with ``gaussian_kl``.
+#: - ``clip_at_zero`` False / True: a mutual information is non-negative, so the paper's CI read literally is
+#:   clipped state by state. Clipping turns Monte-Carlo noise into a positive bias wherever the true CI is 0:
+#:   with noise actions MINE's per-state estimate averages -8e-6 nats unclipped and 2.9e-4 clipped, a third of
+#:   the recorded-action mean (``--diagnose``). It applies to every CI the bonus uses: the exact scores and the
+#:   amortised network's targets (whose output is non-negative either way).
+#: - ``behaviour_context`` True / False (``context_dim`` 1 / 0): the paper fits the forward models on the buffer
+#:   as it is, a mixture of every behaviour policy, and which policy acted is a common cause of ``a^i`` and
+#:   ``s^j_{t+1}``. Mixing two policies of one PredatorPrey3 run multiplied the CI outside the view by 23
+#:   (``gaussian_kl``, 0.0025 to 0.059 nats) to 31 (MINE); the age took it back to 0.0016
+#:   (``benchmarks/behaviour_context.py``).
+ESTIMATOR_PRESETS: dict[str, EstimatorPreset] = {
+    "faithful": EstimatorPreset(
+        estimator_kwargs={
+            "point_mass_at_zero": True,
+            "forward_model_weight_decay": 3.0,
+            "heldout_fraction": 0.1,
+            "statistics_residual_features": True,
+            "clip_at_zero": False,
+        },
+        behaviour_context=True,
+    ),
+    "literal": EstimatorPreset(
+        estimator_kwargs={
+            "point_mass_at_zero": False,
+            "forward_model_weight_decay": 0.0,
+            "heldout_fraction": 0.0,
+            "statistics_residual_features": False,
+            "clip_at_zero": True,
+        },
+        behaviour_context=False,
+    ),
+}
+
+
 def _check_count(name: str, value: Any, minimum: int) -> None:
     # bool is an int, and 64.0 from a YAML file is not: both are refused here rather than deep in torch.
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
@@ -58,9 +131,10 @@ class SCICConfig:
 
     Agent i's reward becomes ``r_ex^i + alpha * sum_{j != i} CI^{ij}(s_t)`` (SCIC, Du et al., AAAI 2024,
     Algorithm 1), with ``CI^{ij}`` scored on every sampled transition by the estimator as it is at that update.
-    Per-state estimates are not clipped at 0 (``estimator.influence``'s default): a clip would turn Monte-Carlo
-    noise into a positive bonus wherever the true influence is 0, so a single transition's bonus can be
-    slightly negative while its expectation is not (``bonus_clip`` clips it to ``[0, bonus_clip]``).
+    With the default ``estimator_preset="faithful"`` per-state estimates are not clipped at 0: a clip would turn
+    Monte-Carlo noise into a positive bonus wherever the true influence is 0, so a single transition's bonus can
+    be slightly negative while its expectation is not (``bonus_clip`` clips it to ``[0, bonus_clip]``);
+    ``estimator_preset="literal"`` clips every per-state CI at 0, as the paper's definition reads.
 
     :param alpha: weight of the intrinsic reward (0.01 in the paper)
     :param n_samples: candidate actions K per state for the intervention (64 in the paper)
@@ -70,8 +144,9 @@ class SCICConfig:
     :param intervention: ``"uniform"`` (the paper) or ``"buffer"`` (the "SCIC w/o intervention" ablation,
         candidates taken from the sampled batch's stored actions)
     :param estimator_kwargs: further keyword arguments of :class:`sb3_scic.influence.CausalInfluenceEstimator`;
-        unless given there, ``forward_model_batch_size`` is :data:`DEFAULT_FORWARD_MODEL_BATCH_SIZE` and
-        ``mine_batch_size`` :data:`DEFAULT_MINE_BATCH_SIZE`
+        unless given there, ``forward_model_batch_size`` is :data:`DEFAULT_FORWARD_MODEL_BATCH_SIZE`,
+        ``mine_batch_size`` :data:`DEFAULT_MINE_BATCH_SIZE`, and the switches of ``estimator_preset`` are the
+        preset's; a value given here wins over the preset's
     :param estimator_updates_per_step: estimator training steps per gradient step of the host (the first on
         the host's batch, the others on fresh samples)
     :param bonus_warmup_updates: estimator training steps before any bonus is added (until then the bonus is
@@ -100,10 +175,14 @@ class SCICConfig:
         current policy. The buffer mixes the transitions of every behaviour policy since the random warm-up;
         without the age, which policy acted is a common cause of ``a^i`` and of ``s^j_{t+1}`` that the
         models read as influence (``context_dim`` of :class:`sb3_scic.influence.CausalInfluenceEstimator`).
-        The paper does not say; ``False`` fits the models on the transitions alone
+        The paper does not say; ``False`` fits the models on the transitions alone. ``None`` (the default) is
+        the preset's value: ``True`` for ``"faithful"``, ``False`` for ``"literal"``
     :param bonus_clip: clip each agent's bonus (after alpha) to ``[0, bonus_clip]``; ``None``: no clipping
     :param significance_threshold: CI (in nats) above which a state counts as "significant" for a pair,
         for the logged share of significant states
+    :param estimator_preset: ``"faithful"`` (this project's estimator) or ``"literal"`` (the paper's method
+        section as written): the six switches of :data:`ESTIMATOR_PRESETS`, documented there one by one, that
+        ``estimator_kwargs`` and ``behaviour_context`` do not set explicitly
     """
 
     alpha: float = 0.01
@@ -117,9 +196,11 @@ class SCICConfig:
     amortized_states: int = 12
     amortized_lead_updates: int = 250
     amortized_kwargs: dict[str, Any] | None = None
-    behaviour_context: bool = True
+    behaviour_context: bool | None = None
     bonus_clip: float | None = None
     significance_threshold: float = 0.1
+    # Last, so that a config built with positional arguments keeps its meaning.
+    estimator_preset: str = "faithful"
 
     @classmethod
     def from_kwargs(cls, owner: str, kwargs: dict[str, Any]) -> SCICConfig:
@@ -151,11 +232,37 @@ class SCICConfig:
         _check_count("amortized_lead_updates", self.amortized_lead_updates, 0)
         if self.amortized_kwargs is not None and not isinstance(self.amortized_kwargs, dict):
             raise ValueError(f"amortized_kwargs must be a dict or None, got {self.amortized_kwargs!r}")
-        if not isinstance(self.behaviour_context, bool):
-            raise ValueError(f"behaviour_context must be True or False, got {self.behaviour_context!r}")
+        if self.behaviour_context is not None and not isinstance(self.behaviour_context, bool):
+            raise ValueError(f"behaviour_context must be True, False or None, got {self.behaviour_context!r}")
         if self.bonus_clip is not None:
             _check_real("bonus_clip", self.bonus_clip, positive=True)
         _check_real("significance_threshold", self.significance_threshold, positive=False)
+        if not isinstance(self.estimator_preset, str) or self.estimator_preset not in ESTIMATOR_PRESETS:
+            raise ValueError(f"estimator_preset must be one of {tuple(ESTIMATOR_PRESETS)}, got {self.estimator_preset!r}")
+
+    @property
+    def preset(self) -> EstimatorPreset:
+        """The switches of ``estimator_preset`` (an entry of :data:`ESTIMATOR_PRESETS`)."""
+        return ESTIMATOR_PRESETS[self.estimator_preset]
+
+    @property
+    def uses_behaviour_context(self) -> bool:
+        """Whether the forward models read each transition's age: ``behaviour_context``, else the preset's."""
+        return self.preset.behaviour_context if self.behaviour_context is None else self.behaviour_context
+
+    def resolved_estimator_kwargs(self) -> dict[str, Any]:
+        """
+        The keyword arguments of :class:`CausalInfluenceEstimator` that this config gives, besides the team, the
+        candidates, the estimator, the intervention, the seed and the device: the batch sizes, the preset's
+        switches and the behaviour context, each replaced by ``estimator_kwargs``'s value where it has one.
+        """
+        return {
+            "forward_model_batch_size": DEFAULT_FORWARD_MODEL_BATCH_SIZE,
+            "mine_batch_size": DEFAULT_MINE_BATCH_SIZE,
+            **self.preset.estimator_kwargs,
+            "context_dim": 1 if self.uses_behaviour_context else 0,
+            **(self.estimator_kwargs or {}),
+        }
 
 
 #: The names of :class:`SCICConfig`'s fields: the SCIC keyword arguments of SCICMADDPG and the callback.
@@ -205,27 +312,33 @@ class SCICIntrinsicReward(IntrinsicRewardHook):
         start = config.bonus_warmup_updates - config.amortized_lead_updates
         return config.alpha > 0 and self.amortizer is not None and self.n_estimator_updates >= start
 
-    def build_estimator(self, model: MADDPG) -> CausalInfluenceEstimator:
-        """Create the estimator for the model's team (called on attach when none exists yet)."""
+    def estimator_arguments(self, model: MADDPG) -> dict[str, Any]:
+        """Every keyword argument :meth:`build_estimator` gives :class:`CausalInfluenceEstimator` for the model's team."""
         spec = model.spec
         config = self.config
-        return CausalInfluenceEstimator(
-            spec.n_agents,
-            spec.obs_dim,
-            spec.action_dim,
-            n_samples=config.n_samples,
-            estimator=config.mi_estimator,
-            intervention=config.intervention,
-            action_type="discrete" if spec.discrete else "box",
-            seed=self._seed(model),
-            device=model.device,
-            **{
-                "forward_model_batch_size": DEFAULT_FORWARD_MODEL_BATCH_SIZE,
-                "mine_batch_size": DEFAULT_MINE_BATCH_SIZE,
-                "context_dim": 1 if config.behaviour_context else 0,
-                **(config.estimator_kwargs or {}),
-            },
-        )
+        own = {"n_agents", "obs_dim", "action_dim", "n_samples", "estimator", "intervention", "action_type", "seed", "device"}
+        clashing = sorted(own & set(config.estimator_kwargs or {}))
+        if clashing:
+            raise ValueError(
+                f"estimator_kwargs may not set {clashing}: SCIC sets them from its own arguments and the model "
+                "(n_samples, mi_estimator, intervention, the model's seed and device)"
+            )
+        return {
+            "n_agents": spec.n_agents,
+            "obs_dim": spec.obs_dim,
+            "action_dim": spec.action_dim,
+            "n_samples": config.n_samples,
+            "estimator": config.mi_estimator,
+            "intervention": config.intervention,
+            "action_type": "discrete" if spec.discrete else "box",
+            "seed": self._seed(model),
+            "device": model.device,
+            **config.resolved_estimator_kwargs(),
+        }
+
+    def build_estimator(self, model: MADDPG) -> CausalInfluenceEstimator:
+        """Create the estimator for the model's team (called on attach when none exists yet)."""
+        return CausalInfluenceEstimator(**self.estimator_arguments(model))
 
     def build_amortizer(self, estimator: CausalInfluenceEstimator) -> AmortizedInfluence:
         """Create the amortised influence network for the estimator's team (``scoring="amortized"``)."""
