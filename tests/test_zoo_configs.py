@@ -25,6 +25,7 @@ ALGO_OF_CONFIG = {
     "maddpg": "maddpg",
     "scic_maddpg": "scic_maddpg",
     "scic_maddpg_no_intervention": "scic_maddpg",
+    "scic_maddpg_literal": "scic_maddpg",
     "si_maddpg": "si_maddpg",
     "pmic_maddpg": "pmic_maddpg",
 }
@@ -95,6 +96,7 @@ def test_entry_builds_its_model_with_the_papers_settings(config: Path, env_id: s
         assert model.scic.mi_estimator == "mine"
         expected = "buffer" if config.stem.endswith("no_intervention") else "uniform"
         assert model.scic.intervention == expected
+        assert model.scic.estimator_preset == ("literal" if config.stem.endswith("literal") else "faithful")
     if isinstance(model, SIMADDPG):
         assert (model.alpha, model.n_samples) == (0.01, 64)
     if isinstance(model, PMICMADDPG):
