@@ -71,6 +71,7 @@ SCIC = Method("scic_maddpg", "SCIC-MADDPG", "scic_maddpg", "scic_maddpg.yml")
 SCIC_NO_INTERVENTION = Method(
     "scic_no_intervention", "SCIC w/o intervention", "scic_maddpg", "scic_maddpg_no_intervention.yml"
 )
+# SCIC with the estimator of the paper's method section as written (estimator_preset 'literal').
 SCIC_LITERAL = Method("scic_literal", "SCIC-MADDPG (literal)", "scic_maddpg", "scic_maddpg_literal.yml")
 MADDPG = Method("maddpg", "MADDPG", "maddpg", "maddpg.yml")
 SI = Method("si_maddpg", "SI", "si_maddpg", "si_maddpg.yml")
