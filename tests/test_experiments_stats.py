@@ -2,32 +2,23 @@
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
+from grid_folders import write_grid_json, write_run
 from rliable import library as rly
 from rliable import metrics
 
-from sb3_scic.experiments.figures import bands_by_task, final_returns_table, grid_groups, learning_curve_figure, write_report
-from sb3_scic.experiments.grids import GRIDS, RunSpec
-from sb3_scic.experiments.run import EVALUATION_FIELDS, write_csv
-from sb3_scic.experiments.stats import curve_band, improvement_interval, iqm_interval, load_curves
+from sb3_scic.experiments.figures import bands_by_task, learning_curve_figure, write_report
+from sb3_scic.experiments.stats import curve_band, final_table, improvement_interval, iqm_interval, load_curves, load_grid_info
 
 STEPS = [0, 100, 200, 300]
 REPS = 500
-
-
-def fake_run(grid_dir: Path, spec: RunSpec, returns: list[float], finished: bool = True) -> None:
-    folder = grid_dir / spec.run_id
-    rows = [
-        {"timesteps": s, "mean_return": r, "std_return": 0.0, "wall_time_s": 0.0} for s, r in zip(STEPS, returns, strict=False)
-    ]
-    write_csv(folder / "evaluations.csv", EVALUATION_FIELDS, rows)
-    record = {**spec.to_dict(), "run_id": spec.run_id, "group": spec.group, "finished": finished}
-    (folder / "run.json").write_text(json.dumps(record))
+QUICK_TASKS = ("sb3_scic/PredatorPrey3-v0", "sb3_scic/Navigation3-v0")
+QUICK_GROUPS = ["MADDPG", "SCIC-MADDPG", "SI", "PMIC", "Independent"]
+LABELS = {"maddpg": "MADDPG", "scic_maddpg": "SCIC-MADDPG"}
 
 
 @pytest.fixture
@@ -36,18 +27,22 @@ def quick_grid(tmp_path: Path) -> tuple[Path, dict[tuple[str, str], np.ndarray]]
     rng = np.random.default_rng(0)
     grid_dir = tmp_path / "runs" / "quick"
     finals = {}
-    for task in GRIDS["quick"].tasks:
+    runs = []
+    for task in QUICK_TASKS:
         for method, shift in (("maddpg", 0.0), ("scic_maddpg", 3.0)):
             values = []
             for seed in range(5):
                 curve = list(np.cumsum(rng.uniform(0, 1, size=len(STEPS))) + shift)
-                fake_run(grid_dir, RunSpec("quick", task, method, seed, 300), curve)
+                common = {"task": task, "group": LABELS[method], "method": method, "seed": seed}
+                runs.append(write_run(grid_dir, **common, steps=STEPS, returns=curve))
                 values.append(curve[-1])
             finals[task, method] = np.array(values)
     # An unfinished run counts in the curves up to where it got, not in the final table.
-    fake_run(grid_dir, RunSpec("quick", "sb3_scic/Navigation3-v0", "maddpg", 9, 300), [0.0, 0.0], finished=False)
+    unfinished = {"task": "sb3_scic/Navigation3-v0", "group": "MADDPG", "method": "maddpg", "seed": 9}
+    runs.append(write_run(grid_dir, **unfinished, steps=STEPS[:2], returns=[0.0, 0.0], finished=False, total_timesteps=300))
     missing = {"si_maddpg": "not there", "pmic_maddpg": "not there", "independent": "not there"}
-    (grid_dir / "grid.json").write_text(json.dumps({"runs": [], "settings": {}, "missing": missing}))
+    definition = {"name": "quick", "groups": QUICK_GROUPS, "reference": "MADDPG", "tasks": list(QUICK_TASKS)}
+    write_grid_json(grid_dir, runs, definition, missing)
     return tmp_path, finals
 
 
@@ -73,25 +68,27 @@ def test_iqm_and_improvement_equal_rliable(quick_grid: tuple[Path, dict]) -> Non
 
 def test_table_values_and_rows(quick_grid: tuple[Path, dict]) -> None:
     out, finals = quick_grid
-    curves = load_curves(out / "runs" / "quick")
-    missing = json.loads((out / "runs" / "quick" / "grid.json").read_text())["missing"]
-    table = final_returns_table(curves, "quick", missing, reps=REPS, seed=1)
-    rows = [line.split("|")[1:-1] for line in table.splitlines()[2:]]
-    # Every task and method of the grid, missing methods included.
-    assert {(r[0].strip(), r[1].strip()) for r in rows} == {
-        (t.split("/")[-1][:-3], g) for t in GRIDS["quick"].tasks for g in grid_groups("quick")
-    }
-    for task in GRIDS["quick"].tasks:
-        name = task.split("/")[-1][:-3]
+    grid_dir = out / "runs" / "quick"
+    curves = load_curves(grid_dir)
+    table = final_table(curves, load_grid_info(grid_dir, curves), reps=REPS, seed=1)
+    # Every task and group of the grid, missing methods included (named by their labels), in the grid's order.
+    assert [(r["task"], r["group"]) for r in table["rows"]] == [(t, g) for t in QUICK_TASKS for g in QUICK_GROUPS]
+    for task in QUICK_TASKS:
         scic, maddpg = finals[task, "scic_maddpg"][:, None], finals[task, "maddpg"][:, None]
-        row = next(r for r in rows if r[0].strip() == name and r[1].strip() == "MADDPG")
-        assert row[2].strip() == "5"  # the unfinished seed 9 is not counted
+        rows = {r["group"]: r for r in table["rows"] if r["task"] == task}
+        assert rows["MADDPG"]["finished"] == 5  # the unfinished seed 9 is not counted...
+        assert rows["MADDPG"]["total"] == (6 if task == "sb3_scic/Navigation3-v0" else 5)  # ...but is a run
         iqm = rliable_direct(maddpg, lambda x: np.array([metrics.aggregate_iqm(x)]), 1)
-        assert row[3].strip() == f"{iqm[0]:.2f} [{iqm[1]:.2f}, {iqm[2]:.2f}]"
+        assert rows["MADDPG"]["final_return_iqm"] == {"point": iqm[0], "lower": iqm[1], "upper": iqm[2], "note": None}
+        assert rows["MADDPG"]["p_better_than_reference"] is None  # the reference itself
         poi = rliable_direct((scic, maddpg), metrics.probability_of_improvement, 1)
-        assert row[4].strip() == f"{poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"
-        si = next(r for r in rows if r[0].strip() == name and r[1].strip() == "SI")
-        assert "missing" in si[3]
+        assert rows["SCIC-MADDPG"]["p_better_than_reference"] == {
+            "point": poi[0],
+            "lower": poi[1],
+            "upper": poi[2],
+            "note": None,
+        }
+        assert rows["SI"]["missing"] == "not there" and rows["SI"]["finished"] == 0
 
 
 def test_curve_band_matches_hand_bootstrap() -> None:
@@ -115,7 +112,7 @@ def test_curve_band_matches_hand_bootstrap() -> None:
 def test_figure_has_one_panel_per_task(quick_grid: tuple[Path, dict]) -> None:
     out, _ = quick_grid
     bands = bands_by_task(load_curves(out / "runs" / "quick"), reps=100)
-    figure = learning_curve_figure(bands, grid_groups("quick"), "quick", missing=["SI", "PMIC"])
+    figure = learning_curve_figure(bands, QUICK_GROUPS, "quick", missing=["SI", "PMIC"])
     assert [ax.get_title() for ax in figure.axes] == ["Navigation3", "PredatorPrey3"]
     for ax in figure.axes:
         labels = [text.get_text() for text in ax.get_legend().get_texts()]
@@ -130,8 +127,11 @@ def test_figure_has_one_panel_per_task(quick_grid: tuple[Path, dict]) -> None:
 def test_write_report_files(quick_grid: tuple[Path, dict]) -> None:
     out, _ = quick_grid
     written = write_report(out, reps=100)
-    assert sorted(p.name for p in written) == ["quick.pdf", "quick.png", "quick_table.md"]
+    # No run records a training-mean return here, so there is no training-mean figure.
+    assert sorted(p.name for p in written) == ["quick.pdf", "quick.png", "quick_table.json", "quick_table.md"]
     assert all(p.stat().st_size > 0 for p in written)
-    assert re.search(r"\| PredatorPrey3 \| SCIC-MADDPG \| 5 \|", (out / "figures" / "quick_table.md").read_text())
+    assert re.search(
+        r"\| PredatorPrey3 \| SCIC-MADDPG \| 5/5 \(seeds 0, 1, 2, 3, 4\) \|", (out / "figures" / "quick_table.md").read_text()
+    )
     with pytest.raises(ValueError, match="out"):
         write_report(out / "nothing")
