@@ -34,7 +34,8 @@ def test_decentralised_predict(env_cls: type[gym.Env]) -> None:
     assert not np.array_equal(actions[:, 1], new_actions[:, 1])
     single, _ = model.predict(obs[0], deterministic=True)
     assert single.shape == model.action_space.shape
-    assert np.array_equal(single, actions[0])
+    # One state and a batch of 16 go through different BLAS kernels: equal up to float32 round-off, not bitwise.
+    np.testing.assert_allclose(single, actions[0], rtol=0, atol=1e-6)
 
 
 def test_predict_batch_shapes_box() -> None:

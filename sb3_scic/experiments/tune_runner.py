@@ -116,7 +116,9 @@ def run_state(out: Path, spec: RunSpec, settings: RunSettings) -> str:
             f"{folder} was trained with other settings ({record['settings']}, now {settings.record()}); "
             "re-run with the same options or choose another --out"
         )
-    if record is not None and record.get("finished") and (folder / "final_model.zip").is_file():
+    # run.json says finished only once final_model.zip and the CSVs are written; the model itself need not
+    # stay (a study's results may be kept without it).
+    if record is not None and record.get("finished"):
         asked = record["total_timesteps"] if spec.timesteps is None else spec.timesteps
         if asked == record["total_timesteps"]:
             return "finished"
@@ -247,7 +249,11 @@ def run_grid(
         record = _grid_record(grid, runs, settings, dict(missing or {}))
         atomic_write(record_path, lambda tmp: tmp.write_text(json.dumps(record, indent=2)))
         skipped = sorted(run_id for run_id, state in states.items() if state == "finished")
-        todo = [run for run in runs if states[run.run_id] != "finished"]
+        # Shortest runs first: a machine that stops early then keeps the most finished runs.
+        todo = sorted(
+            (run for run in runs if states[run.run_id] != "finished"),
+            key=lambda run: float("inf") if run.timesteps is None else run.timesteps,
+        )
         if todo:
             _start_ray(address, num_cpus, verbose)
             _fit(grid.name, todo, out, settings, max_concurrent, verbose)
