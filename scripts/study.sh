@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
-# The influence study (docs/experiments.md): the `influence` grid trained from a pinned checkout of one commit
-# with its own venv, at low priority, into benchmarks/results/influence_grid of this checkout.
-# Run it again to continue: finished runs are skipped, unfinished ones resume from their checkpoints.
-#   bash scripts/study.sh                 # both cores
-#   MAX_CONCURRENT=1 bash scripts/study.sh
+# A committed study (docs/experiments.md): a named grid trained from a pinned checkout of one commit (named in
+# benchmarks/results/<grid>_grid/PINNED_COMMIT) with its own venv, at low priority, into
+# benchmarks/results/<grid>_grid of this checkout. Run it again to continue: finished runs are skipped,
+# unfinished ones resume from their checkpoints.
+#   bash scripts/study.sh                 # the influence grid, both cores
+#   GRID=quick MAX_CONCURRENT=1 bash scripts/study.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-out="$root/benchmarks/results/influence_grid"
+grid="${GRID:-influence}"
+out="$root/benchmarks/results/${grid}_grid"
 commit=$(tr -d '[:space:]' < "$out/PINNED_COMMIT")
 study="${STUDY_CHECKOUT:-$root/../sb3-scic-study-${commit:0:12}}"
 if [ ! -d "$study" ]; then
@@ -20,5 +22,5 @@ fi
 [ -x "$study/.venv/bin/python" ] || bash "$study/scripts/setup.sh"
 cd "$study"
 export OMP_NUM_THREADS=1
-exec nice -n 10 .venv/bin/python -m sb3_scic.experiments run --grid influence --out "$out" \
+exec nice -n 10 .venv/bin/python -m sb3_scic.experiments run --grid "$grid" --out "$out" \
     --max-concurrent "${MAX_CONCURRENT:-2}" "$@"
