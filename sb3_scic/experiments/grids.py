@@ -66,8 +66,10 @@ EVAL_EPISODES = {"PredatorPrey": 100, "Navigation": 10, "Line": 10}
 # The influence study (issue "the study that answers it"): SCIC's bonus where the definition says it can act
 # (Predator-Prey: CI positive only inside another agent's view radius) and where it cannot (Line: the true
 # one-step CI is 0). INFLUENCE_ALPHA is the alpha at which the faithful bonus is 5-20 % of the extrinsic reward
-# per step on Predator-Prey 3 (measured with the bonus accounting: docs/experiments.md).
-INFLUENCE_ALPHA = 10.0
+# per step on Predator-Prey 3: at alpha 0.01 the bonus was 2.5e-4 of the extrinsic reward over env steps
+# 150k-200k (benchmarks/results/bonus_share/PredatorPrey3_alpha0.01_seed0.json), so alpha 5 gives about 12 %,
+# and less as the extrinsic reward grows with training.
+INFLUENCE_ALPHA = 5.0
 INFLUENCE_PREDATOR_PREY_STEPS = 1_000_000
 INFLUENCE_LINE_STEPS = 300_000
 
