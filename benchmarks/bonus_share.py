@@ -23,7 +23,14 @@ import numpy as np
 
 from sb3_scic.experiments.run import write_csv
 
-COLUMNS = ("total_timesteps", "bonus_per_step", "extrinsic_per_step", "bonus_to_extrinsic", "ci_inside_view", "ci_outside_view")
+COLUMNS = (
+    "total_timesteps",
+    "bonus_per_step",
+    "extrinsic_per_step",
+    "bonus_to_extrinsic",
+    "ci_inside_view",
+    "ci_outside_view",
+)
 OUT = Path("benchmarks/results/bonus_share")
 _ROW = re.compile(r"^\|\s+([\w/]+)\s+\|\s+([-+0-9.eE]+)\s+\|$")
 
