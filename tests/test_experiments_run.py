@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -98,3 +99,26 @@ def test_atomic_write_keeps_the_old_file_on_failure(tmp_path: Path) -> None:
         atomic_write(path, broken)
     assert path.read_text() == "old\n"
     assert [p.name for p in tmp_path.iterdir()] == ["evaluations.csv"]  # no temporary file left behind
+
+
+@pytest.mark.parametrize(("task", "episodes"), [("sb3_scic/PredatorPrey3-v0", 100), ("sb3_scic/Line3-v0", 10)])
+def test_per_task_evaluation_size_reaches_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, task: str, episodes: int
+) -> None:
+    import sb3_scic.experiments.run as run_module
+
+    asked = []
+    real = run_module.greedy_returns
+
+    def recording(model, env, n_episodes, seed):  # type: ignore[no-untyped-def]
+        asked.append(n_episodes)
+        return real(model, env, 1, seed)
+
+    monkeypatch.setattr(run_module, "greedy_returns", recording)
+    spec = next(run for run in expand_grid("influence", seeds=1) if run.task == task and run.method == "maddpg")
+    settings = RunSettings(hyperparams={"buffer_size": 1_000})
+    run = ExperimentRun(spec, tmp_path / "run", settings)
+    assert asked == [episodes] and run.spec.eval_episodes is None
+    # An explicit size wins over the task's.
+    ExperimentRun(dataclasses.replace(spec, eval_episodes=3), tmp_path / "three", settings)
+    assert asked == [episodes, 3]
