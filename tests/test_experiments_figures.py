@@ -173,7 +173,7 @@ def drawn_figures(out: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, Figur
 def test_bonus_panel_log_scale(grid: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     figure = drawn_figures(grid, monkeypatch)["mine"]
     titles = [ax.get_title() for ax in figure.axes]
-    assert titles == ["PredatorPrey3", "Navigation3", "PredatorPrey3: SCIC bonus / |extrinsic reward|"]
+    assert titles == ["PredatorPrey3", "Navigation3", "PredatorPrey3: bonus / |extrinsic|"]
     returns, bonus = figure.axes[0], figure.axes[2]
     assert [ax.get_yscale() for ax in figure.axes] == ["linear", "linear", "log"]
     # Below its task's panel.

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import sys
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -74,7 +75,8 @@ def bands_by_task(
     """
     One band per task and group.
 
-    Evaluation points where a run's value is NaN (the training-mean return before the first training episode)
+    The band of a group with finished runs is drawn from those; evaluation points where a run's value is NaN
+    (the training-mean return before the first training episode)
     are left out of the group's band; a group with no such point left has no band.
 
     :param curves: runs of one grid
@@ -87,6 +89,8 @@ def bands_by_task(
     for task in sorted({run.task for run in curves}):
         for group in sorted({run.group for run in curves if run.task == task}):
             runs = [run for run in curves if run.task == task and run.group == group]
+            # A group's curve is that of its finished runs once it has some: an unfinished run would cut it short.
+            runs = [run for run in runs if run.finished] or runs
             steps, scores = score_matrix(runs, field)
             defined = np.isfinite(scores).all(axis=0)
             if defined.any():
@@ -107,7 +111,7 @@ def _draw_bonus(ax: Axes, task: str, curves: dict[str, BonusCurve], groups: list
         label = f"{group} ({curve.n_runs})" if shown.any() else f"{group} ({curve.n_runs}): no positive ratio"
         ax.plot(curve.timesteps[shown], curve.mean[shown], color=colours.get(group), marker=".", label=label)
     ax.set_yscale("log")
-    ax.set_title(f"{task_name(task)}: SCIC bonus / |extrinsic reward|")
+    ax.set_title(f"{task_name(task)}: bonus / |extrinsic|")
     ax.set_xlabel("env steps")
     ax.set_ylabel("bonus / |extrinsic| (log scale)")
     ax.legend(fontsize="small")
@@ -164,12 +168,14 @@ def learning_curve_figure(
         if not any(ax is kept for kept in used):
             ax.remove()
     # One line each, so that the title fits above a figure of one or two panels.
-    lines = [title, "returns: mean over seeds, 95% stratified-bootstrap interval"]
+    lines = [title, "returns: mean over seeds,", "95% stratified-bootstrap interval"]
     if bonus:
-        lines[-1] += "; bonus: mean over seeds"
+        lines.append("bonus: mean over seeds")
     if missing:
         lines.append(f"missing (not run): {', '.join(missing)}")
-    figure.suptitle("\n".join(lines))
+    # Wrapped to the figure's width (about 11 characters per inch at the title's size).
+    width = int(11 * figure.get_figwidth())
+    figure.suptitle("\n".join(wrapped for line in lines for wrapped in textwrap.wrap(line, width)))
     figure.tight_layout()
     return figure
 

@@ -25,6 +25,7 @@ import numpy as np
 from rliable import library as rly
 from rliable import metrics
 
+from sb3_scic.experiments.grids import default_eval_episodes
 from sb3_scic.experiments.methods import METHODS
 from sb3_scic.experiments.run import read_csv
 
@@ -211,6 +212,8 @@ def load_curves(grid_dir: Path) -> list[RunCurve]:
         record = json.loads(record_path.read_text())
         rows = read_csv(folder / "evaluations.csv")
         total, episodes = record.get("total_timesteps"), record.get("eval_episodes")
+        if episodes is None and "task" in record:
+            episodes = default_eval_episodes(record["task"])  # the run's per-task default
         curves.append(
             RunCurve(
                 grid=record.get("grid", grid_dir.name),
@@ -283,7 +286,10 @@ def load_grid_info(grid_dir: Path, curves: list[RunCurve]) -> GridInfo:
     for run in runs:
         if {"task", "group", "run_id"} <= set(run):
             planned.setdefault((run["task"], run["group"]), set()).add(str(run["run_id"]))
-    episodes = [run.get("eval_episodes") for run in runs] + [run.eval_episodes for run in curves]
+    episodes = [
+        default_eval_episodes(run["task"]) if run.get("eval_episodes") is None and "task" in run else run.get("eval_episodes")
+        for run in runs
+    ] + [run.eval_episodes for run in curves]
     episodes.append((record.get("settings") or {}).get("eval_episodes"))
     return GridInfo(
         name=str(definition.get("name") or grid_dir.name),
