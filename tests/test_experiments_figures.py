@@ -179,7 +179,8 @@ def test_bonus_panel_log_scale(grid: Path, monkeypatch: pytest.MonkeyPatch) -> N
     # Below its task's panel.
     position = bonus.get_subplotspec()
     assert (position.rowspan.start, position.colspan.start) == (1, 0)
-    assert [t.get_text() for t in returns.get_legend().get_texts()] == [f"{SCIC} (3)", "SI (2)", "MADDPG (4)"]
+    # SI has one finished and one unfinished run: its curve is the finished one's.
+    assert [t.get_text() for t in returns.get_legend().get_texts()] == [f"{SCIC} (3)", "SI (1)", "MADDPG (4)"]
     assert [t.get_text() for t in bonus.get_legend().get_texts()] == [f"{SCIC} (3)"]
     # The mean over seeds, without the NaN steps and the step where the ratio is 0.
     (line,) = bonus.get_lines()
