@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 import torch as th
 from cooperative_games import MatchingGame, SumToTargetGame
+from gymnasium import spaces
 from torch.nn import functional as F
 
 from sb3_scic.common.batched_mlp import BatchedMLP, clip_grad_norm_per_member_
 from sb3_scic.maddpg import MADDPG, MultiAgentReplayBufferSamples
+from sb3_scic.maddpg.maddpg import OTHERS_ACTIONS
 
 
 def member_forward(mlp: BatchedMLP, member: int, x: th.Tensor) -> th.Tensor:
@@ -91,6 +93,57 @@ def test_actor_gradient_reaches_only_own_actor() -> None:
     grads = model.policy.actor.mlp.layers[0].weight.grad
     assert grads is not None
     assert th.all(grads[0] == 0) and grads[1].abs().sum() > 0
+
+
+class ThreeAgentGame(SumToTargetGame):
+    """Only the spaces matter here (the model is never stepped): three agents, Box or MultiDiscrete actions."""
+
+    def __init__(self, discrete: bool) -> None:
+        super().__init__()
+        self.observation_space = spaces.Box(-np.inf, np.inf, (3, 2), np.float32)
+        self.action_space = spaces.MultiDiscrete([4, 4, 4]) if discrete else spaces.Box(-1.0, 1.0, (3, 2), np.float32)
+
+
+@pytest.mark.parametrize("share_critic_parameters", [False, True])
+@pytest.mark.parametrize("discrete", [False, True])
+@pytest.mark.parametrize("others_actions", OTHERS_ACTIONS)
+def test_actor_loss_of_one_agent_leaves_the_other_actors_untouched(
+    others_actions: str, discrete: bool, share_critic_parameters: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """
+    Actor i's loss, ``-Q_i`` with mu_i(o_i) in slot i, must not move actor j != i: with ``"current"`` the
+    others' actions come from their actors but as constants, with ``"buffer"`` from the batch. The actors are
+    stacked (one weight tensor with an agent axis), so the other agents' slices of every gradient must be 0.
+    """
+    model = MADDPG(
+        "MlpPolicy",
+        ThreeAgentGame(discrete),
+        seed=4,
+        learning_starts=0,
+        others_actions=others_actions,
+        # The regulariser of agent j acts on actor j by design; without it the loss is the critics' term alone.
+        actor_regularization=0.0,
+        policy_kwargs=dict(share_critic_parameters=share_critic_parameters),
+    )
+    gen = th.Generator().manual_seed(5)
+    obs = th.randn(16, 3, 2, generator=gen)
+    stored = th.randint(0, 4, (16, 3), generator=gen).float() if discrete else th.rand(16, 3, 2, generator=gen) * 2 - 1
+    batch = MultiAgentReplayBufferSamples(obs, stored, obs.flip(0), th.zeros(16, 1), th.zeros(16, 3), th.arange(16))
+    batch_actions = model.policy.critic_actions(batch.actions)
+    critic = model.policy.critic
+    per_critic = critic.forward_per_critic
+    for i in range(3):
+        # Critic i alone: the summed loss is then actor i's loss (a zero weight passes an exactly zero gradient).
+        keep = F.one_hot(th.tensor(i), 3).float()
+        monkeypatch.setattr(critic, "forward_per_critic", lambda o, a, keep=keep: per_critic(o, a) * keep)
+        model.policy.actor.zero_grad(set_to_none=True)
+        loss, _ = model._actor_loss(batch, batch_actions)
+        loss.backward()
+        others = [j for j in range(3) if j != i]
+        for name, param in model.policy.actor.named_parameters():
+            assert param.grad is not None and param.grad.shape[0] == 3, name
+            assert th.count_nonzero(param.grad[others]) == 0, f"actor {i}'s loss reached {name} of agents {others}"
+        assert model.policy.actor.mlp.layers[0].weight.grad[i].abs().sum() > 0
 
 
 def test_discrete_critic_actions_are_one_hot() -> None:
