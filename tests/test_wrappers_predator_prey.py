@@ -53,6 +53,46 @@ def test_entities_beyond_view_radius_are_zeros() -> None:
     np.testing.assert_array_equal(obs[2][4:], 0.0)
 
 
+def test_entity_exactly_at_the_view_radius_is_seen_and_one_ulp_beyond_is_not() -> None:
+    """PMIC's scenario sees an entity at distance ``<= view_radius``; the boundary itself belongs to the view."""
+    env = make_predator_prey(3, prey_policy="random", integration="mpe2")
+    env.reset(seed=0)
+    beyond = float(np.nextafter(0.25, 1.0))  # the next float64 after the radius
+    # Offsets of exactly 0.25 (and one ulp more) along one axis, from coordinates where the differences and
+    # their squares are exact: the squared distance is 0.0625 = view_radius**2 itself, or just above it.
+    place(
+        env,
+        {
+            "predator_0": (0.5, 0.0),
+            "landmark 0": (0.5, -0.25),  # at the radius: seen
+            "landmark 1": (0.5, beyond),  # beyond: hidden
+            "predator_1": (0.75, 0.0),  # at the radius: seen
+            "predator_2": (0.5, -beyond),  # beyond: hidden
+            "prey_0": (0.25, 0.0),  # at the radius: seen, with its velocity
+        },
+    )
+    prey = env.world.agents[3]
+    prey.state.p_vel = np.array([0.5, -0.125])
+    scenario = env.parallel_env.unwrapped.scenario
+    assert scenario.view_radius == 0.25
+    # The scenario's observation of the placed world itself: no physics step between placing and observing.
+    row = scenario.observation(env.world.agents[0], env.world)
+    assert row.shape == (16,)
+    np.testing.assert_array_equal(_slot(row, 0), [0.0, -0.25])  # landmark 0
+    np.testing.assert_array_equal(_slot(row, 1), [0.0, 0.0])  # landmark 1
+    np.testing.assert_array_equal(_slot(row, 2), [0.25, 0.0])  # predator_1
+    np.testing.assert_array_equal(_slot(row, 3), [0.0, 0.0])  # predator_2
+    np.testing.assert_array_equal(_slot(row, 4), [-0.25, 0.0])  # prey
+    np.testing.assert_array_equal(row[14:16], [0.5, -0.125])  # prey velocity
+
+    # The prey one ulp beyond: its position and its velocity are hidden.
+    place(env, {"prey_0": (0.5, beyond)})
+    prey.state.p_vel = np.array([0.5, -0.125])
+    row = scenario.observation(env.world.agents[0], env.world)
+    np.testing.assert_array_equal(_slot(row, 4), [0.0, 0.0])
+    np.testing.assert_array_equal(row[14:16], [0.0, 0.0])
+
+
 def test_visible_prey_shows_position_and_velocity_and_full_view_shows_all() -> None:
     env = make_predator_prey(3, prey_policy="random", integration="mpe2")
     env.reset(seed=0)
