@@ -218,3 +218,20 @@ def test_log_keys_per_agent() -> None:
     values = model.logger.name_to_value
     for key in ("critic_loss", "actor_loss", "q_mean"):
         assert np.isfinite(values[f"train/{key}_agent_0"]) and np.isfinite(values[f"train/{key}_agent_1"])
+
+
+def test_logged_critic_loss_is_each_agents_own_batch_mean(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Critic i's loss is the batch mean of its own squared TD error: reduced over the batch, one per agent."""
+    model = MADDPG("MlpPolicy", SumToTargetGame(), seed=6, learning_starts=0, batch_size=7)
+    model.learn(1)  # sets up the logger and the progress that train() reads
+    batch = hand_made_batch(2, 2, 1)
+    monkeypatch.setattr(model.replay_buffer, "sample", lambda batch_size, env=None: batch)
+    with th.no_grad():  # before the update, as train() computes them
+        targets = model.compute_target_q(batch, batch.rewards)
+        critic_losses = (model.policy.critic(batch.observations, batch.actions) - targets).square().mean(dim=0)
+    model.train(gradient_steps=1, batch_size=7)
+    values = model.logger.name_to_value
+    for i in range(2):
+        assert values[f"train/critic_loss_agent_{i}"] == pytest.approx(float(critic_losses[i]), rel=1e-5)
+    assert "train/critic_loss_agent_2" not in values
+    assert values["train/critic_loss"] == pytest.approx(float(critic_losses.mean()), rel=1e-5)
