@@ -85,6 +85,21 @@ def test_bonus_is_positive_exactly_where_the_other_agent_follows() -> None:
     assert th.equal(influence.diagonal(dim1=1, dim2=2), th.zeros(4, 2))
 
 
+def test_bonus_is_alpha_times_the_influence_each_agent_exerts(monkeypatch: pytest.MonkeyPatch) -> None:
+    model = SIMADDPG("MlpPolicy", SumToTargetGame(horizon=5), alpha=0.5, n_samples=8, **FAST)
+    model.learn(60)  # fills the buffer and sets up the logger
+    hook = model.intrinsic_reward
+    batch = model.replay_buffer.sample(16)
+    # A known influence with [b, 0, 1] != [b, 1, 0], so that a row sum and a column sum differ.
+    known = th.rand(16, 2, 2, generator=th.Generator().manual_seed(0)) * (1 - th.eye(2))
+    monkeypatch.setattr(hook, "influence", lambda obs, actions, model: known)
+    bonus = hook.reward_bonus(batch, model)
+    assert bonus is not None
+    th.testing.assert_close(bonus, 0.5 * known.sum(dim=2))
+    # Agent 0 is rewarded for its influence on agent 1 ([b, 0, 1]), not for the influence it receives.
+    th.testing.assert_close(bonus[:, 0], 0.5 * known[:, 0, 1])
+
+
 class CategoricalCopyWhenFlagged(KnownModel):
     """Discrete version: agent 1's next choice is (nearly surely) agent 0's where obs[0, 0] > 0, uniform elsewhere."""
 
