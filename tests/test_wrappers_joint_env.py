@@ -171,6 +171,25 @@ def test_termination_is_reported_as_terminated_not_truncated() -> None:
         env.step(np.zeros((2, 2), np.float32))
 
 
+class EndsBothWays(TinyParallelEnv):
+    """At its third step agent ``a`` terminates while the time limit truncates both agents."""
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        observations, rewards, terminations, truncations, infos = super().step(actions)
+        if self.t == 3:
+            terminations, truncations = {"a": True, "b": False}, {"a": True, "b": True}
+        return observations, rewards, terminations, truncations, infos
+
+
+def test_a_step_that_terminates_at_the_time_limit_is_terminated_not_truncated() -> None:
+    # SB3 bootstraps through truncations: a termination must win, or the terminal value would be bootstrapped.
+    env = JointParallelEnv(EndsBothWays(spaces.Box(-1.0, 1.0, (2,))))
+    env.reset()
+    for _ in range(2):
+        assert env.step(np.zeros((2, 2), np.float32))[2:4] == (False, False)
+    assert env.step(np.zeros((2, 2), np.float32))[2:4] == (True, False)
+
+
 def test_episode_truncates_at_max_cycles_and_refuses_steps_after() -> None:
     env = make_navigation(3, max_cycles=25)
     env.reset(seed=1)
