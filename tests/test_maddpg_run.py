@@ -45,6 +45,17 @@ def test_predict_batch_shapes_box() -> None:
     assert np.all(np.abs(actions) <= 1)
 
 
+def test_deterministic_discrete_action_is_each_actors_most_likely_choice() -> None:
+    model = MADDPG("MlpPolicy", MatchingGame(), seed=0)
+    obs = np.random.default_rng(1).normal(size=(32, 2, 5)).astype(np.float32) * 5
+    actions, _ = model.predict(obs, deterministic=True)
+    with th.no_grad():
+        logits = model.policy.actor(th.as_tensor(obs))
+    assert actions.shape == (32, 2)
+    np.testing.assert_array_equal(actions, logits.argmax(dim=-1).numpy())
+    assert len(np.unique(actions)) > 1  # the logits vary, so a wrong choice rule would show
+
+
 @pytest.mark.parametrize(
     ("train_freq", "gradient_steps", "expected_updates"),
     [
