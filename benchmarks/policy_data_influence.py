@@ -1,6 +1,6 @@
 """Where the estimator puts the influence on a trained policy's own data (PredatorPrey3), per estimator.
 
-The heat maps of ``sb3_scic.influence_map`` show the CI of a SCIC model's own, online-trained estimator.
+The heat maps of ``sb3_scic.scic.influence_map`` show the CI of a SCIC model's own, online-trained estimator.
 This benchmark separates the two parts of that estimator: it collects ``--transitions`` transitions with a
 trained model's policy plus Gaussian exploration noise (std ``--noise``, as in training), trains fresh
 estimators on them (``--steps`` updates of ``--batch-size``, the defaults of

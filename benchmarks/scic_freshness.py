@@ -26,8 +26,8 @@ import torch as th
 import sb3_scic
 from benchmarks.learning_curves import atomic_write_text
 from sb3_scic import MADDPG
-from sb3_scic.intrinsic import SCICConfig, SCICIntrinsicReward
 from sb3_scic.maddpg.buffers import MultiAgentReplayBufferSamples
+from sb3_scic.scic import SCICConfig, SCICIntrinsicReward
 
 RESULTS = pathlib.Path(__file__).parent / "results"
 

@@ -65,7 +65,7 @@ import sb3_scic  # noqa: F401  (registers the env ids)
 from benchmarks.learning_curves import atomic_write_text
 from sb3_scic.influence import CausalInfluenceEstimator
 from sb3_scic.influence.action_validation import heldout_groups
-from sb3_scic.intrinsic.scic import DEFAULT_MINE_BATCH_SIZE
+from sb3_scic.scic.bonus import DEFAULT_MINE_BATCH_SIZE
 
 PREDATOR_PREY = "sb3_scic/PredatorPrey3-v0"
 LINE = "sb3_scic/Line3-v0"

@@ -3,17 +3,10 @@
 Importing the package registers the paper's tasks as Gymnasium ids (``sb3_scic/Navigation3-v0``, ...).
 """
 
-from sb3_scic.intrinsic import (
-    IntrinsicRewardCallback,
-    PMICIntrinsicReward,
-    SCICIntrinsicReward,
-    SCICRewardCallback,
-    SocialInfluenceReward,
-)
-from sb3_scic.maddpg import MADDPG, IntrinsicRewardHook
-from sb3_scic.pmic import PMICMADDPG
-from sb3_scic.scic import SCICMADDPG
-from sb3_scic.si import SIMADDPG
+from sb3_scic.maddpg import MADDPG, IntrinsicRewardCallback, IntrinsicRewardHook
+from sb3_scic.pmic import PMICMADDPG, PMICIntrinsicReward
+from sb3_scic.scic import SCICMADDPG, SCICIntrinsicReward, SCICRewardCallback
+from sb3_scic.si import SIMADDPG, SocialInfluenceReward
 from sb3_scic.version import __version__
 from sb3_scic.wrappers.registration import ENV_IDS, register_envs
 

@@ -11,7 +11,7 @@ import torch as th
 from sb3_scic import SCICMADDPG
 from sb3_scic.influence import CausalInfluenceEstimator
 from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel
-from sb3_scic.intrinsic import SCICConfig
+from sb3_scic.scic import SCICConfig
 
 FAST = dict(learning_starts=40, batch_size=16, train_freq=10, seed=3)
 SMALL_ESTIMATOR = dict(forward_model_net_arch=(16,), statistics_net_arch=(16,))

@@ -175,7 +175,7 @@ def test_the_hosts_heldout_mask_decides():
 
 def test_scic_holds_out_whole_blocks_of_its_buffer():
     from sb3_scic import SCICMADDPG
-    from sb3_scic.intrinsic.scic import HELDOUT_BLOCK
+    from sb3_scic.scic.bonus import HELDOUT_BLOCK
 
     model = SCICMADDPG(
         "MlpPolicy",

@@ -11,8 +11,8 @@ from cooperative_games import SumToTargetGame
 from hooked_checks import assert_same_state
 
 from sb3_scic import MADDPG, PMICMADDPG
-from sb3_scic.intrinsic.pmic import CLUBUpperBound, DualEpisodeBuffer, EpisodeReader, JSDMutualInformationBound
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer
+from sb3_scic.pmic.bonus import CLUBUpperBound, DualEpisodeBuffer, EpisodeReader, JSDMutualInformationBound
 
 FAST = dict(learning_starts=40, batch_size=16, train_freq=10, seed=3)
 # Small stores so that the bonus starts within a short run of 5-step episodes.

@@ -15,7 +15,7 @@ from cooperative_games import SumToTargetGame
 
 from benchmarks.scic_freshness import RecordingHook, correlation
 from sb3_scic import MADDPG, SCICMADDPG, SCICRewardCallback
-from sb3_scic.intrinsic import SCIC_ARGUMENTS, SCICConfig, SCICIntrinsicReward
+from sb3_scic.scic import SCIC_ARGUMENTS, SCICConfig, SCICIntrinsicReward
 
 FAST = dict(learning_starts=40, batch_size=16, train_freq=10, seed=3)
 SMALL_ESTIMATOR = dict(n_samples=8, estimator_kwargs=dict(forward_model_net_arch=(16,), statistics_net_arch=(16,)))

@@ -16,7 +16,7 @@ from cooperative_games import SumToTargetGame
 
 from sb3_scic import MADDPG, SCICMADDPG
 from sb3_scic.influence.amortized import AmortizedInfluence
-from sb3_scic.intrinsic import SCICConfig, SCICIntrinsicReward
+from sb3_scic.scic import SCICConfig, SCICIntrinsicReward
 
 N_AGENTS, OBS_DIM = 3, 4
 

@@ -11,7 +11,7 @@ import torch as th
 
 import sb3_scic  # noqa: F401 (registers the tasks)
 from sb3_scic import SCICMADDPG
-from sb3_scic.intrinsic.bonus_accounting import BonusAccounting, ViewGeometry, account_batch, inside_view
+from sb3_scic.scic.bonus_accounting import BonusAccounting, ViewGeometry, account_batch, inside_view
 
 
 def observations_at(positions: list[list[tuple[float, float]]], obs_dim: int = 16) -> th.Tensor:

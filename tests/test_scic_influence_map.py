@@ -10,7 +10,7 @@ import pytest
 import torch as th
 
 from sb3_scic import SCICMADDPG
-from sb3_scic.influence_map import bin_by_relative_position, collect_situations, main, summarize
+from sb3_scic.scic.influence_map import bin_by_relative_position, collect_situations, main, summarize
 
 
 def localized_influence(n_steps: int = 4000, radius: float = 0.5) -> tuple[np.ndarray, np.ndarray]:

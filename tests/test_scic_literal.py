@@ -14,7 +14,7 @@ import torch as th
 from sb3_scic import SCICMADDPG, SCICRewardCallback
 from sb3_scic.influence import CausalInfluenceEstimator
 from sb3_scic.influence.amortized import AmortizedInfluence
-from sb3_scic.intrinsic import ESTIMATOR_PRESETS, SCICConfig
+from sb3_scic.scic import ESTIMATOR_PRESETS, SCICConfig
 
 ENV = "sb3_scic/PredatorPrey3-v0"
 FAST = dict(learning_starts=100, batch_size=32, train_freq=25, seed=5, device="cpu")

@@ -16,14 +16,14 @@ from torch import nn
 
 from sb3_scic import MADDPG, SIMADDPG
 from sb3_scic.influence import gaussian_mixture_mutual_information
-from sb3_scic.intrinsic.social_influence import (
+from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer
+from sb3_scic.si.bonus import (
     NextActionModel,
     SocialInfluenceReward,
     categorical_to_mixture_kl,
     gaussian_to_mixture_kl,
     next_actions_in_episode,
 )
-from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer
 
 FAST = dict(learning_starts=40, batch_size=16, train_freq=10, seed=3)
 

@@ -3,7 +3,7 @@
 # mass at zero of the forward models, the decay of their action weights and its held-out validation, the
 # behaviour context, the residual features of MINE's statistics networks, and unclipped per-state estimates:
 # here every per-state CI the bonus uses is clipped at 0). Each switch, and the measurement behind the
-# corrected default, is documented at sb3_scic.intrinsic.scic.ESTIMATOR_PRESETS. Use it with the scic_maddpg
+# corrected default, is documented at sb3_scic.scic.bonus.ESTIMATOR_PRESETS. Use it with the scic_maddpg
 # algorithm:
 #   python -m sb3_scic.train --algo scic_maddpg -conf zoo_configs/scic_maddpg_literal.yml --env ...
 # Runs land in logs/scic_maddpg/ like the full method's, so give them their own log folder (-f) to keep

@@ -45,7 +45,7 @@ from sb3_scic.algorithms import ALGORITHMS
 from sb3_scic.common.evaluation import greedy_returns
 from sb3_scic.experiments.grids import RunSpec
 from sb3_scic.experiments.methods import METHODS
-from sb3_scic.intrinsic.bonus_accounting import BONUS_FIELDS, BonusAccounting
+from sb3_scic.scic.bonus_accounting import BONUS_FIELDS, BonusAccounting
 from sb3_scic.zoo.cli import zoo_session
 from sb3_scic.zoo.experiment_manager import MultiAgentExperimentManager
 

@@ -9,9 +9,9 @@ from typing import Any, ClassVar, TypeVar
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
-from sb3_scic.intrinsic.scic import SCIC_ARGUMENTS, SCICConfig, SCICIntrinsicReward
 from sb3_scic.maddpg.maddpg import MADDPG
 from sb3_scic.maddpg.policies import MADDPGPolicy, MlpPolicy
+from sb3_scic.scic.bonus import SCIC_ARGUMENTS, SCICConfig, SCICIntrinsicReward
 
 SelfSCICMADDPG = TypeVar("SelfSCICMADDPG", bound="SCICMADDPG")
 
@@ -43,9 +43,9 @@ class SCICMADDPG(MADDPG):
 
     Every MADDPG argument is accepted (see :class:`sb3_scic.MADDPG`), and the SCIC arguments either as
     keywords (``SCICMADDPG("MlpPolicy", env, alpha=0.01, n_samples=64)``) or as one object
-    (``scic=SCICConfig(...)``); they are the fields of :class:`sb3_scic.intrinsic.SCICConfig`, documented
+    (``scic=SCICConfig(...)``); they are the fields of :class:`sb3_scic.scic.SCICConfig`, documented
     there. ``model.scic`` holds them. ``estimator_preset="literal"`` trains the estimator of the paper's method
-    section as written, without this project's six corrections (``sb3_scic.intrinsic.ESTIMATOR_PRESETS``).
+    section as written, without this project's six corrections (``sb3_scic.scic.ESTIMATOR_PRESETS``).
 
     :param policy: the policy model to use (``"MlpPolicy"``)
     :param env: the environment to learn from (if registered in Gym, can be str)

@@ -6,9 +6,9 @@ from typing import Any, ClassVar
 
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_scic.hooked_maddpg import HookedMADDPG
-from sb3_scic.intrinsic.social_influence import SocialInfluenceReward
+from sb3_scic.maddpg.hooked import HookedMADDPG
 from sb3_scic.maddpg.policies import MlpPolicy
+from sb3_scic.si.bonus import SocialInfluenceReward
 
 
 class SIMADDPG(HookedMADDPG):
@@ -19,7 +19,7 @@ class SIMADDPG(HookedMADDPG):
     baseline: every agent carries the social-influence reward.
 
     MADDPG in which agent i's reward is ``r^i + alpha * sum_{j != i} KL(p(a^j_{t+1} | s_t, a_t) ||
-    E_{a~ ~ pi_i}[p(a^j_{t+1} | s_t, a~, a^{-i}_t)])`` (see :class:`sb3_scic.intrinsic.SocialInfluenceReward`).
+    E_{a~ ~ pi_i}[p(a^j_{t+1} | s_t, a~, a^{-i}_t)])`` (see :class:`sb3_scic.si.SocialInfluenceReward`).
     The model of other agents and its optimizer are part of the model and are saved in its ``.zip``.
 
     Every MADDPG argument is accepted (see :class:`sb3_scic.MADDPG`); the SI ones are:

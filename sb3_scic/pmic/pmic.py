@@ -6,9 +6,9 @@ from typing import Any, ClassVar
 
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_scic.hooked_maddpg import HookedMADDPG
-from sb3_scic.intrinsic.pmic import PMICIntrinsicReward
+from sb3_scic.maddpg.hooked import HookedMADDPG
 from sb3_scic.maddpg.policies import MlpPolicy
+from sb3_scic.pmic.bonus import PMICIntrinsicReward
 
 
 class PMICMADDPG(HookedMADDPG):
@@ -20,7 +20,7 @@ class PMICMADDPG(HookedMADDPG):
     MADDPG in which every critic's target gains ``c_max * I_lower(s, a) - c_min * I_upper(s, a)``: a
     Jensen-Shannon lower bound on the mutual information between the global state and the joint action,
     trained on the transitions of superior episodes, and a CLUB upper bound trained on those of inferior
-    ones (see :class:`sb3_scic.intrinsic.PMICIntrinsicReward`, which also lists where this differs from
+    ones (see :class:`sb3_scic.pmic.PMICIntrinsicReward`, which also lists where this differs from
     PMIC's release). Both networks, their optimizers and the dual buffer are saved in the ``.zip``.
 
     Every MADDPG argument is accepted (see :class:`sb3_scic.MADDPG`); the PMIC ones are:

@@ -4,7 +4,7 @@ relative to agent i, one panel per ordered pair ``(i, j)``.
 
 Example::
 
-    python -m sb3_scic.influence_map model.zip --env sb3_scic/PredatorPrey3-v0 --out influence_maps/
+    python -m sb3_scic.scic.influence_map model.zip --env sb3_scic/PredatorPrey3-v0 --out influence_maps/
 
 The model's policy (with ``--random-actions``: uniform actions) drives the task for ``--steps`` steps;
 every visited joint observation is scored by the model's estimator (the full Monte-Carlo estimate,
@@ -27,7 +27,7 @@ import numpy as np
 import torch as th
 
 import sb3_scic  # noqa: F401  (registers the env ids)
-from sb3_scic.scic import SCICMADDPG
+from sb3_scic.scic.scic import SCICMADDPG
 
 
 def collect_situations(

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_scic.intrinsic.scic import SCICConfig, SCICIntrinsicReward
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
 from sb3_scic.maddpg.maddpg import MADDPG
 
@@ -44,22 +41,3 @@ class IntrinsicRewardCallback(BaseCallback):
         assert isinstance(self.model, MADDPG)
         if self.model.intrinsic_reward is self.hook:
             self.model.set_intrinsic_reward(None)
-
-
-class SCICRewardCallback(IntrinsicRewardCallback):
-    """
-    SCIC for a plain MADDPG model: ``MADDPG("MlpPolicy", env).learn(n, callback=SCICRewardCallback())``.
-
-    The estimator lives in the callback (reuse the same callback object to keep it across ``learn`` calls);
-    use :class:`sb3_scic.SCICMADDPG` to have it saved in and restored from the model's ``.zip``.
-
-    :param verbose: verbosity level
-    :param seed: seed of the estimator (defaults to the model's seed)
-    :param scic_kwargs: the SCIC arguments, fields of :class:`SCICConfig` (``alpha``, ``n_samples``, ...)
-    """
-
-    hook: SCICIntrinsicReward
-
-    def __init__(self, verbose: int = 0, seed: int | None = None, **scic_kwargs: Any) -> None:
-        config = SCICConfig.from_kwargs(type(self).__name__, scic_kwargs)
-        super().__init__(SCICIntrinsicReward(config, seed=seed), verbose=verbose)

@@ -12,9 +12,9 @@ import torch as th
 from sb3_scic.influence import ESTIMATORS, INTERVENTIONS, CausalInfluenceEstimator
 from sb3_scic.influence.action_validation import heldout_groups
 from sb3_scic.influence.amortized import AmortizedInfluence
-from sb3_scic.intrinsic.bonus_accounting import BonusAccounting, ViewGeometry, account_batch
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
+from sb3_scic.scic.bonus_accounting import BonusAccounting, ViewGeometry, account_batch
 
 if TYPE_CHECKING:
     from sb3_scic.maddpg.maddpg import MADDPG
