@@ -1,8 +1,6 @@
-"""The behaviour context: confounding by the behaviour policy removed, ages from the buffer, argument checks, old files."""
+"""The behaviour context: confounding by the behaviour policy removed, ages from the buffer, argument checks."""
 
 from __future__ import annotations
-
-import pathlib
 
 import numpy as np
 import pytest
@@ -11,7 +9,6 @@ import torch as th
 from sb3_scic import SCICMADDPG
 from sb3_scic.influence import CausalInfluenceEstimator
 from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel
-from sb3_scic.scic import SCICConfig
 
 FAST = dict(learning_starts=40, batch_size=16, train_freq=10, seed=3)
 SMALL_ESTIMATOR = dict(forward_model_net_arch=(16,), statistics_net_arch=(16,))
@@ -90,23 +87,3 @@ def test_scic_gives_each_transition_its_age_in_the_buffer() -> None:
     assert off.intrinsic_reward.estimator.forward_model.context_dim == 0
     assert off.intrinsic_reward._behaviour_context(off.intrinsic_reward._insertion_of(batch, off), off) is None
 
-
-def test_a_file_without_the_new_parts_loads_as_it_was_trained(tmp_path: pathlib.Path) -> None:
-    # An estimator saved before the residual features, the behaviour context and the held-out validation of
-    # the action decay existed has none of their weights or buffers.
-    earlier_estimator = {**SMALL_ESTIMATOR, "statistics_residual_features": False, "heldout_fraction": 0.0}
-    earlier = dict(behaviour_context=False, estimator_kwargs=earlier_estimator)
-    model = SCICMADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", n_samples=8, bonus_warmup_updates=2, **earlier, **FAST)
-    model.learn(120)
-    model.save(tmp_path / "earlier.zip")
-    # Its pickled config predates these fields: what it reads back is today's defaults.
-    defaults = SCICConfig(n_samples=8, bonus_warmup_updates=2, estimator_kwargs=SMALL_ESTIMATOR)
-    loaded = SCICMADDPG.load(tmp_path / "earlier.zip", custom_objects={"scic": defaults}, device="cpu")
-    estimator = loaded.intrinsic_reward.estimator
-    assert estimator.forward_model.context_layer is None and estimator.statistics_network.residual_layer is None
-    assert loaded.scic.behaviour_context is False
-    assert loaded.scic.estimator_kwargs["statistics_residual_features"] is False
-    assert estimator.action_validation is None and loaded.scic.estimator_kwargs["heldout_fraction"] == 0.0
-    saved_state = model.intrinsic_reward.estimator.state_dict()
-    for key, value in estimator.state_dict().items():
-        th.testing.assert_close(value, saved_state[key])

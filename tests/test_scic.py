@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch as th
 from cooperative_games import SumToTargetGame
+from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
 
 from benchmarks.scic_freshness import RecordingHook, correlation
 from sb3_scic import MADDPG, SCICMADDPG, SCICRewardCallback
@@ -201,6 +202,22 @@ def test_zip_round_trip_restores_the_estimator(mi_estimator: str, tmp_path: path
     assert loaded.num_timesteps == 150 and loaded.intrinsic_reward.n_estimator_updates == 11
     assert loaded.logger.name_to_value["scic/bonus_active"] == 1.0
 
+
+def test_a_saved_estimator_without_a_part_of_the_models_is_refused_with_its_name(tmp_path: pathlib.Path) -> None:
+    model = SCICMADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", bonus_warmup_updates=7, **SMALL_ESTIMATOR, **FAST)
+    model.learn(60)
+    model.save(tmp_path / "scic.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "scic.zip")
+    estimator = params["intrinsic_reward.estimator"]
+    stripped = [key for key in estimator if key.startswith("statistics_network.residual_layer.")]
+    assert stripped  # the default estimator has the statistics networks' residual layer
+    for key in stripped:
+        del estimator[key]
+    save_to_zip_file(tmp_path / "stripped.zip", data=data, params=params, pytorch_variables=variables)
+    named = r"intrinsic_reward\.estimator lacks \['statistics_network\.residual_layer\.weight'\]"
+    with pytest.raises(ValueError, match=named):
+        SCICMADDPG.load(tmp_path / "stripped.zip")
+    SCICMADDPG.load(tmp_path / "scic.zip")  # the file as saved loads
 
 # --- the freshness contract ------------------------------------------------------------------------------
 
