@@ -11,7 +11,7 @@ from gymnasium import spaces
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecCheckNan
 
-from sb3_scic.maddpg import MADDPG
+from sb3_scic.maddpg import MADDPG, CentralizedCritic, MADDPGPolicy
 
 
 def params_vector(model: MADDPG) -> th.Tensor:
@@ -120,6 +120,25 @@ def test_shared_parameters() -> None:
     model.learn(40)
     assert model._n_updates > 0
 
+
+
+class WideCriticPolicy(MADDPGPolicy):
+    """A policy that changes only its critics, through the public factory, as with TD3Policy.make_critic."""
+
+    def make_critic(self) -> CentralizedCritic:
+        spec = self.spec
+        return CentralizedCritic(spec.n_agents, spec.obs_dim, spec.action_dim, [7], self.activation_fn)
+
+
+def test_a_policy_subclass_builds_its_critics_and_their_targets_with_make_critic() -> None:
+    model = MADDPG(WideCriticPolicy, SumToTargetGame(), learning_starts=10, batch_size=8, train_freq=5)
+    default = MADDPG("MlpPolicy", SumToTargetGame())
+    for critic in (model.policy.critic, model.policy.critic_target):
+        widths = [p.shape for p in critic.parameters()]
+        assert widths != [p.shape for p in default.policy.critic.parameters()] and any(7 in w for w in widths)
+    assert [p.shape for p in model.policy.actor.parameters()] == [p.shape for p in default.policy.actor.parameters()]
+    model.learn(20)
+    assert model._n_updates > 0
 
 class _FlatObsEnv(SumToTargetGame):
     def __init__(self) -> None:

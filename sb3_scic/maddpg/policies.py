@@ -191,7 +191,14 @@ class MADDPGPolicy(BasePolicy):
         self._actor_arch, self._critic_arch = actor_arch, critic_arch
         self._build(lr_schedule)
 
-    def _make_actor(self) -> MultiAgentActor:
+    def make_actor(self) -> MultiAgentActor:
+        """
+        A new set of actors, one per agent, with this policy's architecture (as TD3Policy.make_actor).
+
+        Called for the actors and for their targets; a subclass overrides it to change the actor network.
+
+        :return: the batched actors, freshly initialised
+        """
         spec = self.spec
         return MultiAgentActor(
             spec.n_agents,
@@ -203,7 +210,14 @@ class MADDPGPolicy(BasePolicy):
             squash=not spec.discrete,
         )
 
-    def _make_critic(self) -> CentralizedCritic:
+    def make_critic(self) -> CentralizedCritic:
+        """
+        A new set of centralised critics, one per agent, with this policy's architecture (as TD3Policy.make_critic).
+
+        Called for the critics and for their targets; a subclass overrides it to change the critic network.
+
+        :return: the batched critics, freshly initialised
+        """
         spec = self.spec
         return CentralizedCritic(
             spec.n_agents,
@@ -215,11 +229,11 @@ class MADDPGPolicy(BasePolicy):
         )
 
     def _build(self, lr_schedule: Schedule) -> None:
-        self.actor = self._make_actor()
-        self.actor_target = self._make_actor()
+        self.actor = self.make_actor()
+        self.actor_target = self.make_actor()
         self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critic = self._make_critic()
-        self.critic_target = self._make_critic()
+        self.critic = self.make_critic()
+        self.critic_target = self.make_critic()
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
         self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
