@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import pathlib
 
 import numpy as np
@@ -189,6 +190,8 @@ def test_zip_round_trip_restores_networks_optimizers_and_dual_buffer(tmp_path: p
     ("kwargs", "name"),
     [
         (dict(c_max=-0.1), "c_max"),
+        (dict(c_max=math.nan), "c_max must be a finite number"),
+        (dict(dual_buffer_capacity=True), "capacity must be an integer"),
         (dict(c_min=-1.0), "c_min"),
         (dict(dual_buffer_capacity=0), "capacity"),
         (dict(min_superior=0), "min_superior"),

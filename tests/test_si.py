@@ -304,7 +304,10 @@ def test_zip_round_trip_restores_the_model_of_other_agents(discrete: bool, tmp_p
     ("kwargs", "name"),
     [
         (dict(alpha=-0.1), "alpha"),
+        (dict(alpha=math.nan), "alpha must be a finite number"),
         (dict(n_samples=0), "n_samples"),
+        (dict(n_samples=8.0), r"n_samples must be an integer, got 8\.0"),
+        (dict(moa_net_arch=[64, 0]), r"net_arch\[1\] must be >= 1"),
         (dict(moa_net_arch=[]), "net_arch"),
         (dict(moa_learning_rate=0.0), "learning_rate"),
         (dict(moa_updates_per_step=-1), "model_updates_per_step"),

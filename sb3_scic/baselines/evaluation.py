@@ -8,8 +8,8 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_scic.baselines.arguments import check_integer
 from sb3_scic.baselines.independent_env import EnvSource, independent_parallel_env
+from sb3_scic.common.validation import integer
 
 
 def independent_greedy_returns(
@@ -31,8 +31,8 @@ def independent_greedy_returns(
     :param env_kwargs: the task's keywords, as in training
     :return: ``(n_episodes,)`` returns
     """
-    check_integer("n_episodes", n_episodes, 1)
-    check_integer("seed", seed, 0)
+    integer(minimum=1)("n_episodes", n_episodes)
+    integer(minimum=0)("seed", seed)
     env = independent_parallel_env(env_id, **env_kwargs)
     agents = list(env.possible_agents)
     expected = env.observation_space(agents[0])
@@ -78,9 +78,9 @@ class IndependentEvalCallback(BaseCallback):
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        check_integer("eval_freq", eval_freq, 1)
-        check_integer("n_episodes", n_episodes, 1)
-        check_integer("seed", seed, 0)
+        integer(minimum=1)("eval_freq", eval_freq)
+        integer(minimum=1)("n_episodes", n_episodes)
+        integer(minimum=0)("seed", seed)
         self.env_id = env_id
         self.eval_freq = int(eval_freq)
         self.n_episodes = int(n_episodes)

@@ -22,7 +22,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 from supersuit.vector import ConcatVecEnv, MarkovVectorEnv
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
-from sb3_scic.baselines.arguments import check_integer
+from sb3_scic.common.validation import integer, optional
 
 #: a task id, or a PettingZoo ParallelEnv that holds only learning agents
 EnvSource: TypeAlias = "str | ParallelEnv"
@@ -138,8 +138,8 @@ def make_independent_vec_env(
     :param env_kwargs: the task's keywords, e.g. ``reward="mpe2"``, ``integration="mpe2"``
     :return: an SB3 ``VecEnv``; ``.n_agents`` and ``.n_copies`` give the layout
     """
-    check_integer("n_envs", n_envs, 1)
-    check_integer("seed", seed, 0, allow_none=True)
+    integer(minimum=1)("n_envs", n_envs)
+    optional(integer(minimum=0))("seed", seed)
     parallel_env = independent_parallel_env(env_id, **env_kwargs)
     n_agents = len(parallel_env.possible_agents)
     markov = ss.pettingzoo_env_to_vec_env_v1(parallel_env)

@@ -11,8 +11,8 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_scic.baselines.arguments import check_integer
 from sb3_scic.baselines.independent_env import EnvSource, make_independent_vec_env
+from sb3_scic.common.validation import integer, optional, real
 
 SelfIndependentTD3 = TypeVar("SelfIndependentTD3", bound="IndependentTD3")
 
@@ -84,17 +84,16 @@ class IndependentTD3(TD3):
     ) -> None:
         if isinstance(env, str):
             env = make_independent_vec_env(env, n_envs=1, seed=kwargs.get("seed"))
-        if exploration_std < 0:
-            raise ValueError(f"exploration_std must be >= 0, got {exploration_std}")
-        check_integer("batch_size", batch_size, 1)
+        real(low=0.0)("exploration_std", exploration_std)
+        integer(minimum=1)("batch_size", batch_size)
         if n_agents is None and env is not None:
             n_agents = getattr(env, "n_agents", None)
             if n_agents is None:
                 raise ValueError("n_agents must be given for an env that has no n_agents attribute")
-        check_integer("n_agents", n_agents, 1, allow_none=True)
-        check_integer("buffer_size", buffer_size, 1, allow_none=True)
-        check_integer("learning_starts", learning_starts, 0, allow_none=True)
-        check_integer("gradient_steps", gradient_steps, -1, allow_none=True)
+        optional(integer(minimum=1))("n_agents", n_agents)
+        optional(integer(minimum=1))("buffer_size", buffer_size)
+        optional(integer(minimum=0))("learning_starts", learning_starts)
+        optional(integer(minimum=-1))("gradient_steps", gradient_steps)
         n = int(n_agents or 1)
         self.n_agents = n
         self.exploration_std = exploration_std
@@ -151,7 +150,7 @@ class IndependentTD3(TD3):
         :param progress_bar: show a progress bar
         :return: the trained model
         """
-        check_integer("total_joint_timesteps", total_joint_timesteps, 0)
+        integer(minimum=0)("total_joint_timesteps", total_joint_timesteps)
         return self.learn(
             int(total_joint_timesteps) * self.n_agents,
             callback=callback,

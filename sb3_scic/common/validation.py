@@ -81,6 +81,26 @@ def choice(choices: Collection[Any]) -> Check:
     return check
 
 
+def boolean() -> Check:
+    """``True`` or ``False`` (not ``0``, ``1`` or a string such as ``"false"`` from a command line)."""
+
+    def check(name: str, value: Any) -> None:
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be True or False, got {_describe(value)}")
+
+    return check
+
+
+def mapping() -> Check:
+    """A dict of keyword arguments (a mapping)."""
+
+    def check(name: str, value: Any) -> None:
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{name} must be a dict, got {_describe(value)}")
+
+    return check
+
+
 def optional(inner: Check) -> Check:
     """
     ``None``, or a value that passes ``inner``.

@@ -46,6 +46,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_scic.common.validation import Check, check_arguments, integer, optional, real
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
 
@@ -53,6 +54,20 @@ if TYPE_CHECKING:
     from sb3_scic.maddpg.maddpg import MADDPG
 
 SUPERIOR, INFERIOR = "superior", "inferior"
+
+# The arguments of PMIC's modules (DualEpisodeBuffer and PMICIntrinsicReward), each checked before anything is built.
+_ARGUMENT_CHECKS: dict[str, Check] = {
+    "c_max": real(low=0.0),
+    "c_min": real(low=0.0),
+    "capacity": integer(minimum=1),
+    "min_superior": integer(minimum=1),
+    "mean_window": integer(minimum=1),
+    "min_episodes_for_mean": integer(minimum=1),
+    "learning_rate": real(low=0.0, low_open=True),
+    "embedding_dim": integer(minimum=1),
+    "club_hidden_size": integer(minimum=2),
+    "seed": optional(integer()),
+}
 
 
 class DualEpisodeBuffer(nn.Module):
@@ -82,11 +97,7 @@ class DualEpisodeBuffer(nn.Module):
         self, state_dim: int, action_dim: int, capacity: int = 1000, mean_window: int = 1000, min_episodes_for_mean: int = 10
     ) -> None:
         super().__init__()
-        for name, value in (("capacity", capacity), ("mean_window", mean_window)):
-            if value < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
-        if min_episodes_for_mean < 1:
-            raise ValueError(f"min_episodes_for_mean must be >= 1, got {min_episodes_for_mean}")
+        check_arguments(_ARGUMENT_CHECKS, locals())
         self.capacity, self.mean_window, self.min_episodes_for_mean = capacity, mean_window, min_episodes_for_mean
         for store in (SUPERIOR, INFERIOR):
             self.register_buffer(f"{store}_states", th.zeros(capacity, state_dim))
@@ -311,20 +322,9 @@ class PMICIntrinsicReward(IntrinsicRewardHook):
         club_hidden_size: int = 64,
         seed: int | None = None,
     ) -> None:
-        for name, value in (("c_max", c_max), ("c_min", c_min)):
-            if value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value}")
-        for name, count in (("capacity", capacity), ("mean_window", mean_window), ("embedding_dim", embedding_dim)):
-            if count < 1:
-                raise ValueError(f"{name} must be >= 1, got {count}")
-        if club_hidden_size < 2:
-            raise ValueError(f"club_hidden_size must be >= 2, got {club_hidden_size}")
-        if not 1 <= min_superior <= capacity:
-            raise ValueError(f"min_superior must be in [1, capacity={capacity}], got {min_superior}")
-        if min_episodes_for_mean < 1:
-            raise ValueError(f"min_episodes_for_mean must be >= 1, got {min_episodes_for_mean}")
-        if learning_rate <= 0:
-            raise ValueError(f"learning_rate must be positive, got {learning_rate}")
+        check_arguments(_ARGUMENT_CHECKS, locals())
+        if min_superior > capacity:
+            raise ValueError(f"min_superior must be at most capacity={capacity}, got {min_superior}")
         self.c_max, self.c_min = c_max, c_min
         self.capacity, self.min_superior = capacity, min_superior
         self.mean_window, self.min_episodes_for_mean = mean_window, min_episodes_for_mean

@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch as th
 
+from sb3_scic.common.validation import (
+    Check,
+    boolean,
+    check_arguments,
+    choice,
+    integer,
+    mapping,
+    optional,
+    real,
+)
 from sb3_scic.influence import ESTIMATORS, INTERVENTIONS, CausalInfluenceEstimator
 from sb3_scic.influence.action_validation import heldout_groups
 from sb3_scic.influence.amortized import AmortizedInfluence
@@ -110,17 +119,24 @@ ESTIMATOR_PRESETS: dict[str, EstimatorPreset] = {
 }
 
 
-def _check_count(name: str, value: Any, minimum: int) -> None:
-    # bool is an int, and 64.0 from a YAML file is not: both are refused here rather than deep in torch.
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-
-
-def _check_real(name: str, value: Any, positive: bool) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if value < 0 or (positive and value == 0):
-        raise ValueError(f"{name} must be {'positive' if positive else '>= 0'}, got {value!r}")
+# One check per field of SCICConfig, run when a config is built (so before any network exists).
+_CONFIG_CHECKS: dict[str, Check] = {
+    "alpha": real(low=0.0),
+    "n_samples": integer(minimum=2),
+    "mi_estimator": choice(ESTIMATORS),
+    "intervention": choice(INTERVENTIONS),
+    "estimator_kwargs": optional(mapping()),
+    "estimator_updates_per_step": integer(minimum=0),
+    "bonus_warmup_updates": integer(minimum=0),
+    "scoring": choice(SCORING_MODES),
+    "amortized_states": integer(minimum=2),
+    "amortized_lead_updates": integer(minimum=0),
+    "amortized_kwargs": optional(mapping()),
+    "behaviour_context": optional(boolean()),
+    "bonus_clip": optional(real(low=0.0, low_open=True)),
+    "significance_threshold": real(low=0.0),
+    "estimator_preset": choice(tuple(ESTIMATOR_PRESETS)),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,29 +233,7 @@ class SCICConfig:
         return cls(**kwargs)
 
     def __post_init__(self) -> None:
-        _check_real("alpha", self.alpha, positive=False)
-        _check_count("n_samples", self.n_samples, 2)
-        if self.mi_estimator not in ESTIMATORS:
-            raise ValueError(f"mi_estimator must be one of {ESTIMATORS}, got {self.mi_estimator!r}")
-        if self.intervention not in INTERVENTIONS:
-            raise ValueError(f"intervention must be one of {INTERVENTIONS}, got {self.intervention!r}")
-        if self.estimator_kwargs is not None and not isinstance(self.estimator_kwargs, dict):
-            raise ValueError(f"estimator_kwargs must be a dict or None, got {self.estimator_kwargs!r}")
-        _check_count("estimator_updates_per_step", self.estimator_updates_per_step, 0)
-        _check_count("bonus_warmup_updates", self.bonus_warmup_updates, 0)
-        if self.scoring not in SCORING_MODES:
-            raise ValueError(f"scoring must be one of {SCORING_MODES}, got {self.scoring!r}")
-        _check_count("amortized_states", self.amortized_states, 2)
-        _check_count("amortized_lead_updates", self.amortized_lead_updates, 0)
-        if self.amortized_kwargs is not None and not isinstance(self.amortized_kwargs, dict):
-            raise ValueError(f"amortized_kwargs must be a dict or None, got {self.amortized_kwargs!r}")
-        if self.behaviour_context is not None and not isinstance(self.behaviour_context, bool):
-            raise ValueError(f"behaviour_context must be True, False or None, got {self.behaviour_context!r}")
-        if self.bonus_clip is not None:
-            _check_real("bonus_clip", self.bonus_clip, positive=True)
-        _check_real("significance_threshold", self.significance_threshold, positive=False)
-        if not isinstance(self.estimator_preset, str) or self.estimator_preset not in ESTIMATOR_PRESETS:
-            raise ValueError(f"estimator_preset must be one of {tuple(ESTIMATOR_PRESETS)}, got {self.estimator_preset!r}")
+        check_arguments(_CONFIG_CHECKS, vars(self))
 
     @property
     def preset(self) -> EstimatorPreset:

@@ -37,6 +37,7 @@ from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNo
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_scic.common.validation import Check, check_arguments, integer, optional, real
 from sb3_scic.influence import logsumexp
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
@@ -187,6 +188,16 @@ class NextActionModel(nn.Module):
         return -0.5 * ((next_actions - first).square() / var + var.log() + math.log(2.0 * math.pi)).sum(dim=-1)
 
 
+# The arguments of SocialInfluenceReward, each checked before any network is built.
+_ARGUMENT_CHECKS: dict[str, Check] = {
+    "alpha": real(low=0.0),
+    "n_samples": integer(minimum=1),
+    "learning_rate": real(low=0.0, low_open=True),
+    "model_updates_per_step": integer(minimum=0),
+    "bonus_warmup_steps": integer(minimum=0),
+    "seed": optional(integer()),
+}
+
 class SocialInfluenceReward(IntrinsicRewardHook):
     """
     Social influence (Jaques et al. 2019, MOA variant) as a per-agent bonus for MADDPG.
@@ -214,18 +225,11 @@ class SocialInfluenceReward(IntrinsicRewardHook):
         bonus_warmup_steps: int = 0,
         seed: int | None = None,
     ) -> None:
-        if alpha < 0:
-            raise ValueError(f"alpha must be >= 0, got {alpha}")
-        if n_samples < 1:
-            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
-        if not net_arch or any(int(h) < 1 for h in net_arch):
-            raise ValueError(f"net_arch must be a non-empty list of positive layer sizes, got {net_arch}")
-        if learning_rate <= 0:
-            raise ValueError(f"learning_rate must be positive, got {learning_rate}")
-        if model_updates_per_step < 0:
-            raise ValueError(f"model_updates_per_step must be >= 0, got {model_updates_per_step}")
-        if bonus_warmup_steps < 0:
-            raise ValueError(f"bonus_warmup_steps must be >= 0, got {bonus_warmup_steps}")
+        check_arguments(_ARGUMENT_CHECKS, locals())
+        if isinstance(net_arch, (str, bytes)) or not isinstance(net_arch, (tuple, list)) or not net_arch:
+            raise ValueError(f"net_arch must be a non-empty list of positive layer sizes, got {net_arch!r}")
+        for k, size in enumerate(net_arch):
+            integer(minimum=1)(f"net_arch[{k}]", size)
         self.alpha = alpha
         self.n_samples = n_samples
         self.net_arch = tuple(int(h) for h in net_arch)
