@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from benchmarks.learning_curves import atomic_write_text
 from benchmarks.policy_data_influence import collect
 from benchmarks.spurious_influence import PREDATOR_PREY, collect_transitions, predator_view_mask, train, view_split
+from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.scic import SCICMADDPG
 
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"

@@ -20,9 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import pathlib
-import tempfile
 import time
 from typing import Any
 
@@ -35,18 +33,10 @@ import sb3_scic
 from benchmarks.evaluation import greedy_returns
 from sb3_scic import MADDPG
 from sb3_scic.algorithms import ALGORITHMS
+from sb3_scic.common.atomic_files import atomic_write_text
 
 ALGOS = ALGORITHMS
 RESULTS = pathlib.Path(__file__).parent / "results"
-
-
-def atomic_write_text(path: pathlib.Path, text: str) -> None:
-    """Write through a temporary file and rename, so an interrupted run never leaves half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as tmp:
-        tmp.write(text)
-    os.chmod(tmp.name, 0o644)  # NamedTemporaryFile creates 0600 files
-    os.replace(tmp.name, path)
 
 
 class EvalAndCheckpoint(BaseCallback):

@@ -25,8 +25,8 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
-from benchmarks.learning_curves import atomic_write_text
 from benchmarks.spurious_influence import RESULTS_DIR, predator_view_mask, train, view_split
+from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.scic import SCICMADDPG
 
 ENV_ID = "sb3_scic/PredatorPrey3-v0"

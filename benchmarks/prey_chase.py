@@ -20,7 +20,8 @@ import gymnasium as gym
 import numpy as np
 
 import sb3_scic  # noqa: F401  (registers the env ids)
-from benchmarks.learning_curves import RESULTS, atomic_write_text
+from benchmarks.learning_curves import RESULTS
+from sb3_scic.common.atomic_files import atomic_write_text
 
 
 def chase(prey_policy: str, episodes: int) -> dict[str, float]:

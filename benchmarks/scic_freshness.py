@@ -24,8 +24,8 @@ import numpy as np
 import torch as th
 
 import sb3_scic
-from benchmarks.learning_curves import atomic_write_text
 from sb3_scic import MADDPG
+from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.maddpg.buffers import MultiAgentReplayBufferSamples
 from sb3_scic.scic import SCICConfig, SCICIntrinsicReward
 

@@ -62,7 +62,7 @@ import numpy as np
 import torch as th
 
 import sb3_scic  # noqa: F401  (registers the env ids)
-from benchmarks.learning_curves import atomic_write_text
+from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.influence import CausalInfluenceEstimator
 from sb3_scic.influence.action_validation import heldout_groups
 from sb3_scic.scic.bonus import DEFAULT_MINE_BATCH_SIZE

@@ -39,9 +39,9 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 import sb3_scic  # noqa: F401  (registers the env ids)
-from benchmarks.learning_curves import atomic_write_text
 from sb3_scic import MADDPG
 from sb3_scic.algorithms import ALGORITHMS
+from sb3_scic.common.atomic_files import atomic_write_text
 
 RESULTS = pathlib.Path(__file__).parent / "results"
 

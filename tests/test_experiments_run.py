@@ -9,8 +9,9 @@ import pytest
 import yaml
 from checkpointed_runs import interrupt_and_resume, train
 
+from sb3_scic.common.atomic_files import atomic_write
 from sb3_scic.experiments.grids import RunSpec, expand_grid
-from sb3_scic.experiments.run import ExperimentRun, RunSettings, atomic_write, read_csv
+from sb3_scic.experiments.run import ExperimentRun, RunSettings, read_csv
 
 # Tiny runs: 400 env steps (16 episodes of 25), updates from step 100, one every 100 steps (set here: the
 # tests rely on a step-unit train_freq, whatever the zoo config says).

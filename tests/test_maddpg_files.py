@@ -134,13 +134,13 @@ def test_checkpoint_callback_saves_through_the_atomic_path(tmp_path: pathlib.Pat
     import sb3_scic.maddpg.maddpg as maddpg_module
 
     written: list[str] = []
-    real = maddpg_module.atomic_write
+    real = maddpg_module.atomic_path
 
     def spy(path: Any, suffix: str) -> Any:
         written.append(pathlib.Path(path).name)
         return real(path, suffix)
 
-    monkeypatch.setattr(maddpg_module, "atomic_write", spy)
+    monkeypatch.setattr(maddpg_module, "atomic_path", spy)
     model = MADDPG("MlpPolicy", SumToTargetGame(), **FAST)
     model.learn(16, callback=CheckpointCallback(8, str(tmp_path), save_replay_buffer=True))
     assert written == [

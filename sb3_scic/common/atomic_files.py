@@ -19,7 +19,7 @@ import pickle
 import tempfile
 import zipfile
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 
@@ -62,21 +62,11 @@ def _current_umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | os.PathLike[str], suffix: str) -> Iterator[pathlib.Path]:
-    """
-    A temporary path to write to; when the block ends without error it replaces ``destination(path, suffix)``.
-
-    The temporary file sits in the destination's folder (a rename does not cross file systems), ends in
-    ``.<suffix>`` (so SB3 writes to it as given) and is fsynced before the rename, and the folder after it.
-    An exception in the block (``KeyboardInterrupt`` included) removes it and leaves the destination as it was.
-
-    :param path: the path given to ``save``
-    :param suffix: SB3's default suffix of this kind of file
-    :return: the temporary path
-    """
-    final = destination(path, suffix)
+def _replacing(final: pathlib.Path, suffix: str) -> Iterator[pathlib.Path]:
+    """A temporary path beside ``final`` (ending in ``.partial.<suffix>``) that replaces it when the block succeeds."""
     final.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=f".partial.{suffix}", dir=final.parent)
+    ending = f".partial.{suffix}" if suffix else ".partial"
+    fd, name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=ending, dir=final.parent)
     os.close(fd)
     partial = pathlib.Path(name)
     try:
@@ -90,6 +80,49 @@ def atomic_write(path: str | os.PathLike[str], suffix: str) -> Iterator[pathlib.
         raise
     with contextlib.suppress(OSError):  # not every platform can fsync a folder
         _fsync(final.parent)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str], suffix: str) -> Iterator[pathlib.Path]:
+    """
+    A temporary path to write to; when the block ends without error it replaces ``destination(path, suffix)``.
+
+    The temporary file sits in the destination's folder (a rename does not cross file systems), ends in
+    ``.<suffix>`` (so SB3 writes to it as given) and is fsynced before the rename, and the folder after it.
+    An exception in the block (``KeyboardInterrupt`` included) removes it and leaves the destination as it was.
+
+    :param path: the path given to ``save``
+    :param suffix: SB3's default suffix of this kind of file
+    :return: the temporary path
+    """
+    with _replacing(destination(path, suffix), suffix) as partial:
+        yield partial
+
+
+def atomic_write(path: str | os.PathLike[str], write: Callable[[pathlib.Path], Any]) -> None:
+    """
+    Write the file ``path`` through ``write``, atomically: a reader sees the old file or the new one, never a part.
+
+    ``write`` is given a temporary path in the same folder that keeps ``path``'s suffix (so that a writer which
+    adds a missing suffix, as SB3's ``save`` does, writes to it as given); it replaces ``path`` once ``write``
+    returns, as :func:`atomic_path` does. If ``write`` raises, ``path`` is left as it was and nothing else remains.
+
+    :param path: the file, exactly (no suffix is added)
+    :param write: writes the content to the path it is given, e.g. ``lambda tmp: tmp.write_text(text)``
+    """
+    final = pathlib.Path(path)
+    with _replacing(final, final.suffix.removeprefix(".")) as partial:
+        write(partial)
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """
+    Write ``text`` to the file ``path`` atomically (see :func:`atomic_write`).
+
+    :param path: the file, exactly (no suffix is added)
+    :param text: its whole content
+    """
+    atomic_write(path, lambda partial: partial.write_text(text))
 
 
 class DamagedFileError(ValueError):

@@ -27,9 +27,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_scic.baselines import IndependentTD3, independent_greedy_returns, make_independent_vec_env
 from sb3_scic.baselines.independent_td3 import EPISODE_LENGTH
+from sb3_scic.common.atomic_files import atomic_write
 from sb3_scic.experiments.grids import RunSpec
 from sb3_scic.experiments.methods import INDEPENDENT, METHODS
-from sb3_scic.experiments.run import ExperimentRun, RunSettings, atomic_write
+from sb3_scic.experiments.run import ExperimentRun, RunSettings
 from sb3_scic.zoo.experiment_manager import accepted_hyperparameters
 
 # Hyperparameters counted in joint transitions by the joint methods and in agent transitions by IndependentTD3.

@@ -20,7 +20,6 @@ import inspect
 import io
 import json
 import math
-import os
 import pickle
 import random
 import shutil
@@ -28,7 +27,6 @@ import time
 import types
 import warnings
 from collections import deque
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +40,7 @@ from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from sb3_scic.algorithms import ALGORITHMS
+from sb3_scic.common.atomic_files import atomic_write
 from sb3_scic.common.evaluation import greedy_returns
 from sb3_scic.experiments.grids import RunSpec
 from sb3_scic.experiments.methods import METHODS
@@ -105,24 +104,6 @@ class RunSettings:
         values = dataclasses.asdict(self)
         values.pop("keep_replay_buffer")
         return values
-
-
-def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
-    """
-    Write a file under a temporary name in the same folder, then rename it over ``path``.
-
-    A reader (or a resumed run) sees either the old file or the new one, never half of one.
-
-    :param path: the file
-    :param write: writes the content to the path it is given (which keeps ``path``'s suffix)
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".tmp{os.getpid()}.{path.name}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def write_csv(path: Path, fields: tuple[str, ...], rows: list[dict[str, float]]) -> None:

@@ -27,9 +27,10 @@ from typing import Any
 
 import torch as th
 
+from sb3_scic.common.atomic_files import atomic_write
 from sb3_scic.experiments.grids import Grid, RunSpec
 from sb3_scic.experiments.independent_run import create_run
-from sb3_scic.experiments.run import RunSettings, atomic_write, complete_checkpoints
+from sb3_scic.experiments.run import RunSettings, complete_checkpoints
 
 # Tune's classic reporter prints the table of pending / running / terminated / error trials with the
 # metric columns asked for; the newer console output ignores ``progress_reporter``.

@@ -18,7 +18,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule, polyak_update, update_learning_rate
 from torch.nn import functional as F
 
-from sb3_scic.common.atomic_files import atomic_write, check_model_archive, load_pickle, readable_path
+from sb3_scic.common.atomic_files import atomic_path, check_model_archive, load_pickle, readable_path
 from sb3_scic.common.batched_mlp import clip_grad_norm_per_member_
 from sb3_scic.common.validation import (
     Check,
@@ -441,7 +441,7 @@ class MADDPG(OffPolicyAlgorithm):
         if isinstance(path, io.BufferedIOBase):
             super().save(path, exclude=exclude, include=include)
             return
-        with atomic_write(path, "zip") as partial:
+        with atomic_path(path, "zip") as partial:
             super().save(partial, exclude=exclude, include=include)
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
@@ -453,7 +453,7 @@ class MADDPG(OffPolicyAlgorithm):
         if isinstance(path, io.BufferedIOBase):
             super().save_replay_buffer(path)
             return
-        with atomic_write(path, "pkl") as partial:
+        with atomic_path(path, "pkl") as partial:
             super().save_replay_buffer(partial)
 
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
