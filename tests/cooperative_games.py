@@ -48,16 +48,18 @@ class MatchingGame(gym.Env):
     Two agents with 5 discrete actions see a context c in {0..4} (one-hot).
 
     Reward (shared) is 1 only when agent 0 plays c and agent 1 plays (c + 1) % 5, else 0: the team is
-    rewarded only if both act correctly. One step per episode.
+    rewarded only if both act correctly. ``horizon`` steps per episode, a new context at every step.
     """
 
     n_choices = 5
 
-    def __init__(self) -> None:
+    def __init__(self, horizon: int = 1) -> None:
         self.observation_space = spaces.Box(-np.inf, np.inf, (2, self.n_choices), np.float32)
         self.action_space = spaces.MultiDiscrete([self.n_choices, self.n_choices])
+        self.horizon = horizon
         self.n_agents = 2
         self._context = 0
+        self._t = 0
 
     def _obs(self) -> np.ndarray:
         obs = np.zeros((2, self.n_choices), dtype=np.float32)
@@ -67,6 +69,7 @@ class MatchingGame(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         self._context = int(self.np_random.integers(self.n_choices))
+        self._t = 0
         return self._obs(), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -74,4 +77,5 @@ class MatchingGame(gym.Env):
         reward = float(success)
         info = {"agent_rewards": np.array([reward, reward], dtype=np.float32)}
         self._context = int(self.np_random.integers(self.n_choices))
-        return self._obs(), reward, True, False, info
+        self._t += 1
+        return self._obs(), reward, self._t >= self.horizon, False, info

@@ -1,17 +1,18 @@
-"""PMIC-MADDPG: the dual buffer, the two MI bounds, the critic-target bonus, c = 0 and saving."""
+"""PMIC-MADDPG: the dual buffer, the two MI bounds, the critic-target bonus, argument checks.
+
+c = 0, nonzero weights and the ``.zip`` round trip are tested for every method in test_algorithms.py.
+"""
 
 from __future__ import annotations
 
 import math
-import pathlib
 
 import numpy as np
 import pytest
 import torch as th
 from cooperative_games import SumToTargetGame
-from hooked_checks import assert_same_state
 
-from sb3_scic import MADDPG, PMICMADDPG
+from sb3_scic import PMICMADDPG
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer
 from sb3_scic.pmic.bonus import CLUBUpperBound, DualEpisodeBuffer, EpisodeReader, JSDMutualInformationBound
 
@@ -147,43 +148,6 @@ def test_bonus_is_c_max_lower_minus_c_min_upper_for_every_agent() -> None:
     th.testing.assert_close(bonus, expected.unsqueeze(1).expand(16, 2))
     assert "pmic/lower_bound_superior" in model.logger.name_to_value
     assert "pmic/club_log_likelihood" in model.logger.name_to_value
-
-
-def test_zero_weights_are_exactly_maddpg() -> None:
-    plain = MADDPG("MlpPolicy", SumToTargetGame(horizon=5), **FAST)
-    plain.learn(200)
-    pmic = PMICMADDPG("MlpPolicy", SumToTargetGame(horizon=5), c_max=0.0, c_min=0.0, **EARLY, **FAST)
-    pmic.learn(200)
-    assert pmic._n_updates == plain._n_updates > 0
-    for a, b in zip(plain.policy.state_dict().values(), pmic.policy.state_dict().values(), strict=True):
-        assert th.equal(a, b)
-
-
-def test_nonzero_weights_change_training() -> None:
-    plain = MADDPG("MlpPolicy", SumToTargetGame(horizon=5), **FAST)
-    plain.learn(200)
-    pmic = PMICMADDPG("MlpPolicy", SumToTargetGame(horizon=5), **EARLY, **FAST)
-    pmic.learn(200)
-    assert pmic.intrinsic_reward.active
-    pairs = zip(plain.policy.critic.parameters(), pmic.policy.critic.parameters(), strict=True)
-    assert not all(th.equal(a, b) for a, b in pairs)
-
-
-def test_zip_round_trip_restores_networks_optimizers_and_dual_buffer(tmp_path: pathlib.Path) -> None:
-    model = PMICMADDPG("MlpPolicy", SumToTargetGame(horizon=5), c_max=0.02, **EARLY, **FAST)
-    model.learn(150)
-    hook = model.intrinsic_reward
-    assert hook.active and hook.dual_buffer is not None and hook.dual_buffer.size("inferior") > 0
-    model.save(tmp_path / "pmic.zip")
-    loaded = PMICMADDPG.load(tmp_path / "pmic.zip", env=model.get_env())
-    assert (loaded.c_max, loaded.c_min, loaded.dual_buffer_capacity, loaded.min_superior) == (0.02, 0.1, 50, 10)
-    assert_same_state(model.policy.state_dict(), loaded.policy.state_dict(), "policy")
-    for name in ("lower_bound", "upper_bound", "dual_buffer", "lower_bound_optimizer", "upper_bound_optimizer"):
-        assert_same_state(getattr(hook, name).state_dict(), getattr(loaded.intrinsic_reward, name).state_dict(), name)
-    assert hook.lower_bound_optimizer is not None and hook.lower_bound_optimizer.state_dict()["state"]
-    assert loaded.intrinsic_reward.active  # the bonus goes on from the restored stores
-    loaded.learn(50, reset_num_timesteps=False)
-    assert loaded.num_timesteps == 200
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,4 @@
-"""SCIC-MADDPG: the bonus plumbing, fresh scores, the warm-up, alpha = 0, callbacks and saved estimators."""
+"""SCIC-MADDPG: the bonus plumbing, fresh scores, the warm-up, callbacks, saved estimators and argument checks."""
 
 from __future__ import annotations
 
@@ -133,25 +133,10 @@ def test_bad_scic_arguments_are_named(kwargs: dict[str, Any], match: str) -> Non
             SCICRewardCallback(**kwargs)
 
 
-def test_alpha_zero_is_exactly_maddpg() -> None:
-    plain = MADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", **FAST)
-    plain.learn(200)
-    scic = SCICMADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", alpha=0.0, bonus_warmup_updates=0, **SMALL_ESTIMATOR, **FAST)
-    scic.learn(200)
-    assert scic._n_updates == plain._n_updates > 0
-    for a, b in zip(plain.policy.parameters(), scic.policy.parameters(), strict=True):
-        assert th.equal(a, b)
-    # The estimator did train meanwhile.
-    assert "scic/forward_model_nll" in scic.logger.name_to_value
-
-
-def test_nonzero_alpha_changes_training() -> None:
-    plain = MADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", **FAST)
-    plain.learn(200)
+def test_a_scic_run_logs_its_estimates() -> None:
+    # Whether the bonus changes training, and alpha = 0 does not, is tested for every method in test_algorithms.py.
     scic = SCICMADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", alpha=1.0, bonus_warmup_updates=3, **SMALL_ESTIMATOR, **FAST)
     scic.learn(200)
-    pairs = zip(plain.policy.critic.parameters(), scic.policy.critic.parameters(), strict=True)
-    assert not all(th.equal(a, b) for a, b in pairs)
     values = scic.logger.name_to_value
     for key in ("scic/ci_mean", "scic/significant_share", "scic/forward_model_nll", "scic/mine_bound", "scic/ci_0_1"):
         assert np.isfinite(values[key]), key
@@ -172,24 +157,15 @@ def test_callback_attaches_and_detaches() -> None:
 
 
 @pytest.mark.parametrize("mi_estimator", ["mine", "gaussian_kl"])
-def test_zip_round_trip_restores_the_estimator(mi_estimator: str, tmp_path: pathlib.Path) -> None:
+def test_a_loaded_estimator_scores_as_the_saved_one_and_its_warm_up_goes_on(mi_estimator: str, tmp_path: pathlib.Path) -> None:
+    # That every saved state is restored exactly is tested for every method in test_algorithms.py.
     model = SCICMADDPG("MlpPolicy", "sb3_scic/Navigation3-v0", alpha=0.05, mi_estimator=mi_estimator,
                        bonus_warmup_updates=7, **SMALL_ESTIMATOR, **FAST)
     model.learn(100)
     model.save(tmp_path / "scic.zip")
     loaded = SCICMADDPG.load(tmp_path / "scic.zip", env=model.get_env())
-    assert loaded.scic == model.scic
     # The warm-up goes on from where it was (6 updates so far), not from 0.
     assert loaded.intrinsic_reward.n_estimator_updates == model.intrinsic_reward.n_estimator_updates == 6
-    saved_state = model.intrinsic_reward.estimator.state_dict()  # type: ignore[union-attr]
-    restored_state = loaded.intrinsic_reward.estimator.state_dict()  # type: ignore[union-attr]
-    assert saved_state.keys() == restored_state.keys()
-    for key, value in saved_state.items():
-        assert th.equal(value, restored_state[key]), key
-    opt_a = model.intrinsic_reward.estimator.forward_model_optimizer.state_dict()  # type: ignore[union-attr]
-    opt_b = loaded.intrinsic_reward.estimator.forward_model_optimizer.state_dict()  # type: ignore[union-attr]
-    for k, state in opt_a["state"].items():
-        assert th.equal(state["exp_avg_sq"], opt_b["state"][k]["exp_avg_sq"])
     # Same CI on the same batch once both sample the same candidate actions.
     obs = model.replay_buffer.sample(16).observations
     cis = []

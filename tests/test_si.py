@@ -1,20 +1,20 @@
-"""SI-MADDPG: the social-influence bonus on constructed cases, next actions within episodes, alpha = 0, saving."""
+"""SI-MADDPG: the social-influence bonus on constructed cases, next actions within episodes, argument checks.
+
+alpha = 0, a nonzero alpha and the ``.zip`` round trip are tested for every method in test_algorithms.py.
+"""
 
 from __future__ import annotations
 
 import math
-import pathlib
-from typing import Any
 
 import numpy as np
 import pytest
 import torch as th
 from cooperative_games import MatchingGame, SumToTargetGame
-from hooked_checks import assert_same_state
 from stable_baselines3.common.noise import NormalActionNoise
 from torch import nn
 
-from sb3_scic import MADDPG, SIMADDPG
+from sb3_scic import SIMADDPG
 from sb3_scic.influence import gaussian_mixture_mutual_information
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer
 from sb3_scic.si.bonus import (
@@ -246,58 +246,6 @@ def test_next_actions_never_cross_episode_ends_or_the_ring() -> None:
     np.testing.assert_array_equal(valid, ~ended & ~latest)
     expected = step_of_slot + 1 + 100 * env
     np.testing.assert_array_equal(next_actions[valid, 0], expected[valid])
-
-
-def test_alpha_zero_is_exactly_maddpg() -> None:
-    plain = MADDPG("MlpPolicy", SumToTargetGame(horizon=5), **FAST)
-    plain.learn(200)
-    si = SIMADDPG("MlpPolicy", SumToTargetGame(horizon=5), alpha=0.0, n_samples=8, **FAST)
-    si.learn(200)
-    assert si._n_updates == plain._n_updates > 0
-    for a, b in zip(plain.policy.state_dict().values(), si.policy.state_dict().values(), strict=True):
-        assert th.equal(a, b)
-    assert "si/moa_nll" in si.logger.name_to_value  # the model of other agents trained meanwhile
-
-
-def test_nonzero_alpha_changes_training() -> None:
-    plain = MADDPG("MlpPolicy", SumToTargetGame(horizon=5), **FAST)
-    plain.learn(200)
-    si = SIMADDPG("MlpPolicy", SumToTargetGame(horizon=5), alpha=1.0, n_samples=8, **FAST)
-    si.learn(200)
-    pairs = zip(plain.policy.critic.parameters(), si.policy.critic.parameters(), strict=True)
-    assert not all(th.equal(a, b) for a, b in pairs)
-    assert si.logger.name_to_value["train/intrinsic_bonus_agent_0"] > 0
-
-
-class LongMatchingGame(MatchingGame):
-    """MatchingGame with 5-step episodes, so that transitions have next actions."""
-
-    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict]:
-        self._t = 0
-        return super().reset(**kwargs)
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        obs, reward, _, truncated, info = super().step(action)
-        self._t += 1
-        return obs, reward, self._t >= 5, truncated, info
-
-
-@pytest.mark.parametrize("discrete", [False, True])
-def test_zip_round_trip_restores_the_model_of_other_agents(discrete: bool, tmp_path: pathlib.Path) -> None:
-    env = LongMatchingGame() if discrete else SumToTargetGame(horizon=5)
-    model = SIMADDPG("MlpPolicy", env, alpha=0.05, n_samples=8, moa_net_arch=[16], **FAST)
-    model.learn(120)
-    model.save(tmp_path / "si.zip")
-    loaded = SIMADDPG.load(tmp_path / "si.zip", env=model.get_env())
-    assert (loaded.alpha, loaded.n_samples, list(loaded.moa_net_arch)) == (0.05, 8, [16])
-    assert_same_state(model.policy.state_dict(), loaded.policy.state_dict(), "policy")
-    for name in ("next_action_model", "optimizer"):
-        assert_same_state(
-            getattr(model.intrinsic_reward, name).state_dict(), getattr(loaded.intrinsic_reward, name).state_dict(), name
-        )
-    assert model.intrinsic_reward.optimizer is not None and model.intrinsic_reward.optimizer.state_dict()["state"]
-    loaded.learn(30, reset_num_timesteps=False)
-    assert loaded.num_timesteps == 150
 
 
 @pytest.mark.parametrize(
