@@ -14,7 +14,7 @@ example an earlier checkpoint of the same run, or ``random`` uniform actions; ag
 trained for ``--steps`` updates of batch 256 on: the newest policy's transitions alone (the reference), the
 mixture without the age, and the mixture with it; each is scored on held-out states of the newest policy
 (at age 0). Reported per estimator and run: the mean ``CI^{ij}`` inside and outside agent ``j``'s view
-radius, per ordered pair (``benchmarks.spurious_influence.view_split``). Results go to
+radius, per ordered pair (``sb3_scic.scic.offline.view_split``). Results go to
 ``benchmarks/results/behaviour_context.{json,png}``.
 
 Example::
@@ -32,10 +32,11 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from benchmarks.policy_data_influence import collect
-from benchmarks.spurious_influence import PREDATOR_PREY, collect_transitions, predator_view_mask, train, view_split
 from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.scic import SCICMADDPG
+from sb3_scic.scic.offline import collect_transitions, predator_view_mask, train_estimator, view_split
+
+PREDATOR_PREY = "sb3_scic/PredatorPrey3-v0"
 
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 Transitions = tuple[th.Tensor, th.Tensor, th.Tensor]
@@ -52,10 +53,8 @@ def collect_behaviour(policy: str | pathlib.Path, n_transitions: int, seed: int,
     :param noise: standard deviation of a model's exploration noise
     :return: ``obs``, ``actions``, ``next_obs`` as float32 tensors
     """
-    if str(policy) == "random":
-        return collect_transitions(PREDATOR_PREY, n_transitions, seed)
-    model = SCICMADDPG.load(policy, device="cpu")
-    return tuple(x.float() for x in collect(model, n_transitions, seed, noise))  # type: ignore[return-value]
+    model = None if str(policy) == "random" else SCICMADDPG.load(policy, device="cpu")
+    return collect_transitions(PREDATOR_PREY, n_transitions, seed, model, noise)
 
 
 def mixed(newest: Transitions, older: Transitions) -> tuple[Transitions, th.Tensor]:
@@ -92,7 +91,7 @@ def run(
     :param test_states: held-out states of the newest policy scored
     :param seed: seed of the data, the estimators and the batches
     :param noise: the models' exploration noise
-    :return: per run, :func:`benchmarks.spurious_influence.view_split` of the held-out CI
+    :return: per run, :func:`sb3_scic.scic.offline.view_split` of the held-out CI
     """
     newest_data = collect_behaviour(newest, n_each, seed, noise)
     older_data = collect_behaviour(older, n_each, seed + 1, noise)
@@ -100,9 +99,9 @@ def run(
     inside = predator_view_mask(test_obs)
     data, age = mixed(newest_data, older_data)
     runs = {
-        "newest_policy_only": train(estimator_name, newest_data, n_steps, 256, seed),
-        "mixture_without_age": train(estimator_name, data, n_steps, 256, seed),
-        "mixture_with_age": train(estimator_name, data, n_steps, 256, seed, context=age),
+        "newest_policy_only": train_estimator(estimator_name, newest_data, n_steps, 256, seed),
+        "mixture_without_age": train_estimator(estimator_name, data, n_steps, 256, seed),
+        "mixture_with_age": train_estimator(estimator_name, data, n_steps, 256, seed, context=age),
     }
     return {name: view_split(estimator.influence(test_obs), inside) for name, estimator in runs.items()}
 

@@ -26,10 +26,10 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 import sb3_scic  # noqa: F401  (registers the env ids)
-from benchmarks.train_throughput import TimedVecEnv, timed_learn
 from sb3_scic import MADDPG
 from sb3_scic.baselines import IndependentTD3, make_independent_vec_env
 from sb3_scic.common.atomic_files import atomic_write_text
+from sb3_scic.common.timing import TimedVecEnv, timed_learn
 
 RESULTS = pathlib.Path(__file__).parent / "results"
 EPISODE = 25

@@ -30,10 +30,10 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 import sb3_scic
-from benchmarks.evaluation import greedy_returns
 from sb3_scic import MADDPG
 from sb3_scic.algorithms import ALGORITHMS
 from sb3_scic.common.atomic_files import atomic_write_text
+from sb3_scic.common.evaluation import greedy_returns
 
 ALGOS = ALGORITHMS
 RESULTS = pathlib.Path(__file__).parent / "results"

@@ -4,7 +4,7 @@ The heat maps of ``sb3_scic.scic.influence_map`` show the CI of a SCIC model's o
 This benchmark separates the two parts of that estimator: it collects ``--transitions`` transitions with a
 trained model's policy plus Gaussian exploration noise (std ``--noise``, as in training), trains fresh
 estimators on them (``--steps`` updates of ``--batch-size``, the defaults of
-``benchmarks.spurious_influence.train``), and reports, on ``--test-states`` held-out states of the same
+``sb3_scic.scic.offline.train_estimator``), and reports, on ``--test-states`` held-out states of the same
 policy, the mean ``CI^{ij}`` where agent ``i`` is inside agent ``j``'s view radius and where it is outside,
 for every ordered pair. Both estimators share the forward models' design, so a difference between them is
 the MINE statistics networks' doing.
@@ -21,44 +21,15 @@ import json
 import pathlib
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 
-from benchmarks.spurious_influence import RESULTS_DIR, predator_view_mask, train, view_split
 from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.scic import SCICMADDPG
+from sb3_scic.scic.offline import collect_transitions, predator_view_mask, train_estimator, view_split
 
 ENV_ID = "sb3_scic/PredatorPrey3-v0"
-
-
-def collect(model: SCICMADDPG, n_transitions: int, seed: int, noise: float) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-    """
-    Transitions of the model's greedy policy plus clipped Gaussian noise.
-
-    :param model: a trained model for PredatorPrey3
-    :param n_transitions: number of transitions
-    :param seed: seed of the env and of the noise
-    :param noise: standard deviation of the exploration noise
-    :return: ``obs``, ``actions``, ``next_obs`` as float tensors
-    """
-    env = gym.make(ENV_ID)
-    rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    observations: list[np.ndarray] = []
-    actions: list[np.ndarray] = []
-    next_observations: list[np.ndarray] = []
-    while len(observations) < n_transitions:
-        action, _ = model.predict(obs, deterministic=True)
-        action = np.clip(action + noise * rng.standard_normal(action.shape), -1.0, 1.0).astype(np.float32)
-        next_obs, _, terminated, truncated, _ = env.step(action)
-        observations.append(obs)
-        actions.append(action)
-        next_observations.append(next_obs)
-        obs = next_obs
-        if terminated or truncated:
-            obs, _ = env.reset()
-    return tuple(th.as_tensor(np.array(x)) for x in (observations, actions, next_observations))  # type: ignore[return-value]
+RESULTS_DIR = pathlib.Path(__file__).resolve().parent / "results" / "spurious_influence"
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
@@ -100,8 +71,8 @@ def main() -> None:
     th.set_num_threads(1)
 
     model = SCICMADDPG.load(args.model, device="cpu")
-    train_data = collect(model, args.transitions, args.seed, args.noise)
-    test_obs = collect(model, args.test_states, args.seed + 1000, args.noise)[0]
+    train_data = collect_transitions(ENV_ID, args.transitions, args.seed, model, args.noise)
+    test_obs = collect_transitions(ENV_ID, args.test_states, args.seed + 1000, model, args.noise)[0]
     inside = predator_view_mask(test_obs)
     result: dict[str, Any] = {
         "model": args.model.name,
@@ -109,7 +80,7 @@ def main() -> None:
         "estimators": {},
     }
     for name in args.estimators:
-        estimator = train(name, train_data, args.steps, args.batch_size, args.seed)
+        estimator = train_estimator(name, train_data, args.steps, args.batch_size, args.seed)
         entry = view_split(estimator.influence(test_obs), inside)
         result["estimators"][name] = entry
         print(f"{name}: inside {entry['mean_ci_inside_view']:.4f} vs outside {entry['mean_ci_outside_view']:.4f} nats, "

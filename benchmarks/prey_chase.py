@@ -20,8 +20,9 @@ import gymnasium as gym
 import numpy as np
 
 import sb3_scic  # noqa: F401  (registers the env ids)
-from benchmarks.learning_curves import RESULTS
 from sb3_scic.common.atomic_files import atomic_write_text
+
+RESULTS = pathlib.Path(__file__).parent / "results"
 
 
 def chase(prey_policy: str, episodes: int) -> dict[str, float]:

@@ -57,151 +57,18 @@ import platform
 import time
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 
 import sb3_scic  # noqa: F401  (registers the env ids)
 from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.influence import CausalInfluenceEstimator
-from sb3_scic.influence.action_validation import heldout_groups
 from sb3_scic.scic.bonus import DEFAULT_MINE_BATCH_SIZE
+from sb3_scic.scic.offline import collect_transitions, off_diagonal_mean, predator_view_mask, train_estimator, view_split
 
 PREDATOR_PREY = "sb3_scic/PredatorPrey3-v0"
 LINE = "sb3_scic/Line3-v0"
 RESULTS_DIR = pathlib.Path(__file__).resolve().parent / "results" / "spurious_influence"
-# A predator's observation: [self_vel (2), self_pos (2), landmark_rel_pos (2 x 2), other_agent_rel_pos
-# (3 x 2: the other predators in order, then the prey), prey_vel (2)] (sb3_scic.wrappers.predator_prey).
-_OTHER_AGENTS_START = 8
-# collect_transitions resets every 25 steps from index 0, so index // 25 is the episode of a transition.
-EPISODE_LENGTH = 25
-
-
-def collect_transitions(env_id: str, n_transitions: int, seed: int) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-    """
-    Transitions of a joint task under uniform random actions.
-
-    :param env_id: registered joint env id (observations ``(N, obs_dim)``, actions ``(N, 2)`` in ``[-1, 1]``)
-    :param n_transitions: number of transitions
-    :param seed: seed of the env resets and of the actions
-    :return: ``obs``, ``actions`` and ``next_obs``, float32 tensors ``(T, N, ...)``
-    """
-    if n_transitions < 1:
-        raise ValueError(f"n_transitions must be positive, got {n_transitions}")
-    env = gym.make(env_id)
-    rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    observations, actions, next_observations = [], [], []
-    for _ in range(n_transitions):
-        action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
-        next_obs, _, terminated, truncated, _ = env.step(action)
-        observations.append(obs)
-        actions.append(action)
-        # The observation returned with the truncation is the true next state; only the step after
-        # it starts from the reset.
-        next_observations.append(next_obs)
-        obs = env.reset()[0] if terminated or truncated else next_obs
-    env.close()
-    return tuple(th.as_tensor(np.stack(x), dtype=th.float32) for x in (observations, actions, next_observations))  # type: ignore[return-value]
-
-
-def predator_view_mask(obs: th.Tensor) -> th.Tensor:
-    """
-    Which predator sees which on PredatorPrey3, read from the observations.
-
-    :param obs: PredatorPrey3 joint observations ``(B, N, 16)``
-    :return: ``(B, N, N)`` bool, ``[b, i, j]`` true when agent ``i`` is inside agent ``j``'s view radius
-        (agent ``j``'s slot for agent ``i`` is non-zero); false on the diagonal
-    """
-    n_agents = obs.shape[1]
-    mask = th.zeros(obs.shape[0], n_agents, n_agents, dtype=th.bool)
-    for j in range(n_agents):
-        others = [k for k in range(n_agents) if k != j]
-        for slot, i in enumerate(others):
-            start = _OTHER_AGENTS_START + 2 * slot
-            mask[:, i, j] = (obs[:, j, start : start + 2] != 0).any(dim=-1)
-    return mask
-
-
-def view_split(ci: th.Tensor, inside: th.Tensor) -> dict[str, Any]:
-    """
-    Mean CI where agent ``i`` is inside agent ``j``'s view radius and where it is outside, overall and per pair.
-
-    :param ci: influence ``(B, N, N)``
-    :param inside: :func:`predator_view_mask` of the same states
-    :return: ``mean_ci_inside_view``, ``mean_ci_outside_view``, ``share_inside_view``, ``pairs`` (per ordered
-        pair ``"i->j"``: ``inside``, ``None`` if never inside, and ``outside``) and ``pairs_larger_inside``
-    """
-    n = ci.shape[1]
-    off_diagonal = ~th.eye(n, dtype=th.bool).expand_as(inside)
-    pairs: dict[str, dict[str, float | None]] = {}
-    larger_inside = 0
-    for i in range(n):
-        for j in range(n):
-            if i != j:
-                pair_inside = inside[:, i, j]
-                mean_inside = ci[pair_inside, i, j].mean().item() if pair_inside.any() else None
-                mean_outside = ci[~pair_inside, i, j].mean().item()
-                pairs[f"{i}->{j}"] = {"inside": mean_inside, "outside": mean_outside}
-                larger_inside += mean_inside is not None and mean_inside > mean_outside
-    return {
-        "mean_ci_inside_view": ci[inside].mean().item(),
-        "mean_ci_outside_view": ci[~inside & off_diagonal].mean().item(),
-        "share_inside_view": inside[off_diagonal].float().mean().item(),
-        "pairs": pairs,
-        "pairs_larger_inside": larger_inside,
-    }
-
-
-def train(
-    estimator_name: str,
-    data: tuple[th.Tensor, th.Tensor, th.Tensor],
-    n_steps: int,
-    batch_size: int,
-    seed: int,
-    context: th.Tensor | None = None,
-    **kwargs: Any,
-) -> CausalInfluenceEstimator:
-    """
-    An estimator with its defaults (``mine_batch_size`` as SCIC) trained on uniformly drawn batches.
-
-    :param estimator_name: ``"mine"`` or ``"gaussian_kl"``
-    :param data: ``obs``, ``actions``, ``next_obs``
-    :param n_steps: number of ``train_step`` calls
-    :param batch_size: transitions per call
-    :param seed: seed of the estimator and of the batch draws
-    :param context: per-transition context ``(T, C)`` given to ``train_step``; the estimator is then built
-        with ``context_dim=C``
-    :param kwargs: further ``CausalInfluenceEstimator`` arguments
-    :return: the trained estimator
-    """
-    obs, actions, next_obs = data
-    options = {"mine_batch_size": DEFAULT_MINE_BATCH_SIZE, "seed": seed, "device": "cpu", **kwargs}
-    if context is not None:
-        options["context_dim"] = context.shape[1]
-    estimator = CausalInfluenceEstimator(obs.shape[1], obs.shape[2], actions.shape[2], estimator=estimator_name, **options)
-    generator = th.Generator().manual_seed(seed)
-    validation = estimator.action_validation
-    for _ in range(n_steps):
-        index = th.randint(len(obs), (batch_size,), generator=generator)
-        # Whole episodes are held out, as SCIC holds out blocks of its buffer (see heldout_groups).
-        heldout = None if validation is None else heldout_groups(index // EPISODE_LENGTH, validation.heldout_fraction)
-        estimator.train_step(
-            obs[index],
-            actions[index],
-            next_obs[index],
-            context=None if context is None else context[index],
-            heldout=heldout,
-        )
-    return estimator
-
-
-def off_diagonal_mean(ci: th.Tensor) -> float:
-    """:param ci: ``(B, N, N)`` influence. :return: the mean over states and ordered pairs ``i != j``."""
-    off_diagonal = ~th.eye(ci.shape[1], dtype=th.bool)
-    return ci[:, off_diagonal].mean().item()
-
-
 @th.no_grad()
 def heldout_nll(
     estimator: CausalInfluenceEstimator, data: tuple[th.Tensor, th.Tensor, th.Tensor], seed: int
@@ -256,7 +123,7 @@ def run_estimator(
     result: dict[str, Any] = {}
     for name, (train_data, test_data) in runs.items():
         start = time.perf_counter()
-        estimator = train(estimator_name, train_data, n_steps, batch_size, seed, **kwargs)
+        estimator = train_estimator(estimator_name, train_data, n_steps, batch_size, seed, **kwargs)
         train_s = time.perf_counter() - start
         ci = estimator.influence(test_data[0], clip_at_zero=clip_at_zero)
         entry: dict[str, Any] = {
@@ -310,7 +177,7 @@ def diagnose(seed: int, batch_size: int) -> dict[str, Any]:
         (80_000, 2000, 3.0),
     ):
         # Fixed decays: the sweep that chose the default base decay, without the held-out validation.
-        estimator = train(
+        estimator = train_estimator(
             "gaussian_kl", data[n], steps, batch_size, seed, forward_model_weight_decay=decay, heldout_fraction=0.0
         )
         train_nll = heldout_nll(estimator, tuple(x[:2000] for x in data[n]), seed)  # type: ignore[arg-type]
@@ -327,7 +194,7 @@ def diagnose(seed: int, batch_size: int) -> dict[str, Any]:
         print(f"  Line3 n={n} steps={steps} decay={decay}: CI {rows[-1]['line_mean_ci']:.4f}", flush=True)
     pp_train, pp_test = collect_transitions(PREDATOR_PREY, 20_000, seed), collect_transitions(PREDATOR_PREY, 1000, seed + 1000)
     noise = th.rand(pp_train[1].shape, generator=th.Generator().manual_seed(seed + 1)) * 2 - 1
-    mine = train("mine", (pp_train[0], noise, pp_train[2]), 2000, batch_size, seed)
+    mine = train_estimator("mine", (pp_train[0], noise, pp_train[2]), 2000, batch_size, seed)
     off_diagonal = ~th.eye(pp_test[0].shape[1], dtype=th.bool)
     # One draw of candidates and samples, read with and without the clamp.
     bound = mine.influence(pp_test[0])[:, off_diagonal]

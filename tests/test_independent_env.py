@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 import sb3_scic  # noqa: F401  (registers the env ids)
-from benchmarks.evaluation import greedy_returns
 from sb3_scic.baselines import (
     IndependentTD3,
     independent_greedy_returns,
     independent_parallel_env,
     make_independent_vec_env,
 )
+from sb3_scic.common.evaluation import greedy_returns
 from sb3_scic.wrappers import learner_parallel_env
 
 

@@ -1,7 +1,7 @@
 """Null controls on the tasks' own data: influence the estimator must not invent.
 
-Transitions of PredatorPrey3 and Line3 under uniform random actions (``benchmarks/spurious_influence.py``
-collects them the same way). Two situations have a true one-step CI of exactly zero:
+Transitions of PredatorPrey3 and Line3 under uniform random actions (``sb3_scic.scic.offline``, as
+``benchmarks/spurious_influence.py`` collects them). Two situations have a true one-step CI of exactly zero:
 
 - PredatorPrey3 with the recorded actions replaced by independent uniform noise;
 - Line3, whose agents never observe each other.
@@ -27,15 +27,10 @@ from __future__ import annotations
 import pytest
 import torch as th
 
-from benchmarks.spurious_influence import (
-    LINE,
-    PREDATOR_PREY,
-    collect_transitions,
-    off_diagonal_mean,
-    predator_view_mask,
-    train,
-)
 from sb3_scic.influence import CausalInfluenceEstimator
+from sb3_scic.scic.offline import collect_transitions, off_diagonal_mean, predator_view_mask, train_estimator
+
+PREDATOR_PREY, LINE = "sb3_scic/PredatorPrey3-v0", "sb3_scic/Line3-v0"
 
 N_TRANSITIONS, N_TEST, N_STEPS, BATCH_SIZE = 10_000, 1000, 1000, 256
 NOISE_BOUND = 0.2  # the issue's target for noise actions / recorded actions
@@ -60,7 +55,7 @@ def _with_noise_actions(data: Data, seed: int) -> Data:
 
 
 def _mean_ci(train_data: Data, test_obs: th.Tensor, n_steps: int = N_STEPS, **kwargs: float) -> tuple[float, th.Tensor]:
-    estimator = train("gaussian_kl", train_data, n_steps, BATCH_SIZE, seed=0, **kwargs)
+    estimator = train_estimator("gaussian_kl", train_data, n_steps, BATCH_SIZE, seed=0, **kwargs)
     ci = estimator.influence(test_obs)
     return off_diagonal_mean(ci), ci
 
