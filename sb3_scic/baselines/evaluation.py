@@ -17,7 +17,7 @@ def independent_greedy_returns(
 ) -> np.ndarray:
     """
     Returns of the shared deterministic policy acting for every learning agent: the sum over an episode of
-    the team-mean reward per step, the return that ``benchmarks.evaluation.greedy_returns`` gives the joint
+    the team-mean reward per step, the return that ``sb3_scic.common.evaluation.greedy_returns`` gives the joint
     methods on the joint env (whose scalar reward is the mean of the learners' rewards).
 
     Each step, every agent's observation (padded, with its agent indicator, exactly as in training) goes through
