@@ -21,6 +21,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_scic.common.chunking import chunk_elements
 from sb3_scic.influence.action_validation import HeldoutActionValidation
 from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel, Prediction
 from sb3_scic.influence.gaussian_kl import gaussian_mixture_mutual_information
@@ -35,11 +36,6 @@ from sb3_scic.influence.numerics import log_mean_exp, logsumexp
 ESTIMATORS = ("mine", "gaussian_kl")
 INTERVENTIONS = ("uniform", "buffer")
 ACTION_TYPES = ("box", "discrete")
-
-# Target number of elements of the largest hidden tensor (M, b, K, width) when ``chunk_size`` is
-# automatic. On CPU large temporaries cost more in allocation (page faults) than in arithmetic, so
-# chunks are small; on an accelerator, kernel launches dominate instead, so chunks are large.
-_CHUNK_ELEMENTS = {"cpu": 1 << 19, "accelerator": 1 << 27}
 
 # Tolerance on the [-1, 1] action bounds and on one-hot sums (float32 round-off from the host).
 _ACTION_TOLERANCE = 1e-4
@@ -340,8 +336,8 @@ class CausalInfluenceEstimator(nn.Module):
         """Number of states scored (or trained on) at a time: ``chunk_size``, or automatic for the device."""
         if self.chunk_size is not None:
             return self.chunk_size
-        budget = _CHUNK_ELEMENTS["cpu" if self.device.type == "cpu" else "accelerator"]
-        return max(1, budget // self._elements_per_state)
+        # The largest hidden tensor of a chunk, (M, b, K, width), within the shared budget.
+        return max(1, chunk_elements(self.device) // self._elements_per_state)
 
     def extra_repr(self) -> str:
         return (

@@ -44,12 +44,8 @@ import math
 import torch as th
 from torch.nn import functional as F
 
+from sb3_scic.common.chunking import chunk_elements
 from sb3_scic.influence.numerics import logsumexp
-
-# Elements of the largest temporary, the (g, K, K, D) tensor of the overlap term, per chunk: small
-# enough to stay in cache on CPU (large temporaries cost more in page faults than in arithmetic),
-# large on accelerators (where kernel launches dominate).
-_CHUNK_ELEMENTS = {"cpu": 1 << 18, "accelerator": 1 << 27}
 
 
 def pairwise_gaussian_kl(mean: th.Tensor, var: th.Tensor) -> th.Tensor:
@@ -172,8 +168,8 @@ def gaussian_mixture_mutual_information(
     flat_mean = mean.reshape(-1, n_components, dim).float()
     flat_var = var.reshape(-1, n_components, dim).float()
     flat_logit = None if zero_logit is None else zero_logit.reshape(-1, n_components, dim).float()
-    budget = _CHUNK_ELEMENTS["cpu" if mean.device.type == "cpu" else "accelerator"]
-    rows = max(1, budget // (n_components * n_components * dim))
+    # The largest temporary of a chunk, the (rows, K, K, D) tensor of the overlap term, within the shared budget.
+    rows = max(1, chunk_elements(mean.device) // (n_components * n_components * dim))
     parts = [
         _mixture_mutual_information(
             flat_mean[start : start + rows],
