@@ -8,7 +8,11 @@ from __future__ import annotations
 from sb3_scic.common.batched_mlp import BatchedLinear, BatchedMLP
 from sb3_scic.influence.estimator import ACTION_TYPES, ESTIMATORS, INTERVENTIONS, CausalInfluenceEstimator
 from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel, Prediction, ordered_pairs
-from sb3_scic.influence.gaussian_kl import gaussian_mixture_mutual_information
+from sb3_scic.influence.gaussian_kl import (
+    durrieu_mixture_kl,
+    gaussian_log_self_overlap,
+    gaussian_mixture_mutual_information,
+)
 from sb3_scic.influence.mine import (
     PairwiseStatisticsNetwork,
     corrected_dv_loss,
@@ -29,6 +33,8 @@ __all__ = [
     "Prediction",
     "corrected_dv_loss",
     "donsker_varadhan_bound",
+    "durrieu_mixture_kl",
+    "gaussian_log_self_overlap",
     "gaussian_mixture_mutual_information",
     "log_mean_exp",
     "logsumexp",

@@ -131,11 +131,44 @@ def pairwise_atom_log_overlap(mean: th.Tensor, var: th.Tensor, zero_logit: th.Te
     return th.logaddexp(atom, gaussian).sum(dim=-1)
 
 
+def gaussian_log_self_overlap(var: th.Tensor) -> th.Tensor:
+    """
+    ``log z_ff = log N(mu_f; mu_f, 2 Sigma_f)``, the log self-overlap of diagonal Gaussians.
+
+    :param var: Variances ``(..., D)`` (positive).
+    :return: ``(...)``.
+    """
+    return -0.5 * (th.log(4.0 * math.pi * var)).sum(dim=-1)
+
+
+def durrieu_mixture_kl(log_self_overlap: th.Tensor, pair_kl: th.Tensor, log_overlap: th.Tensor) -> th.Tensor:
+    """
+    ``KL(f || (1/K) sum_l g_l)`` from pairwise quantities: the Durrieu et al. (2012) approximation.
+
+    The mean of the variational upper bound and the product-of-Gaussians lower bound (see the module
+    docstring); with ``f`` a single component the entropy terms of the two bounds (``+H(f)`` and ``-H(f)``)
+    cancel, so what remains is
+
+        0.5 * (log z_ff - log (1/K) sum_l exp(-KL(f || g_l)) - log (1/K) sum_l t_fl).
+
+    Both :func:`gaussian_mixture_mutual_information` (``f`` each of the mixture's own components) and the
+    social-influence bonus (``f`` the factual prediction, the ``g_l`` counterfactual ones) reduce to it.
+
+    :param log_self_overlap: ``log z_ff`` ``(...)``.
+    :param pair_kl: ``KL(f || g_l)`` for the ``K`` mixture components ``(..., K)``.
+    :param log_overlap: ``log t_fl``, the log overlap integral of ``f`` and ``g_l`` ``(..., K)``.
+    :return: ``(...)``, not clipped (the approximation can fall slightly below 0 where the truth is 0).
+    """
+    log_k = math.log(pair_kl.shape[-1])
+    upper = log_self_overlap - (logsumexp(-pair_kl, dim=-1) - log_k)
+    lower = -(logsumexp(log_overlap, dim=-1) - log_k)
+    return 0.5 * (upper + lower)
+
+
 def _mixture_mutual_information(mean: th.Tensor, var: th.Tensor, zero_logit: th.Tensor | None) -> th.Tensor:
-    log_k = math.log(mean.shape[-2])
     if zero_logit is None:
         # log z_kk = log N(mu_k; mu_k, 2 Sigma_k), the self-overlap.
-        log_self_overlap = -0.5 * (th.log(4.0 * math.pi * var)).sum(dim=-1)
+        log_self_overlap = gaussian_log_self_overlap(var)
         pair_kl = pairwise_gaussian_kl(mean, var)
         log_overlap = pairwise_log_overlap(mean, var)
     else:
@@ -143,10 +176,7 @@ def _mixture_mutual_information(mean: th.Tensor, var: th.Tensor, zero_logit: th.
         log_self_overlap = th.logaddexp(2.0 * log_p, 2.0 * log_q - 0.5 * th.log(4.0 * math.pi * var)).sum(dim=-1)
         pair_kl = pairwise_atom_gaussian_kl(mean, var, zero_logit)
         log_overlap = pairwise_atom_log_overlap(mean, var, zero_logit)
-    upper = log_self_overlap - (logsumexp(-pair_kl, dim=-1) - log_k)
-    lower = -(logsumexp(log_overlap, dim=-1) - log_k)
-    # The entropy terms of the two bounds (+H and -H) cancel in the mean.
-    return (0.5 * (upper + lower)).mean(dim=-1)
+    return durrieu_mixture_kl(log_self_overlap, pair_kl, log_overlap).mean(dim=-1)
 
 
 def gaussian_mixture_mutual_information(

@@ -37,7 +37,7 @@ from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNo
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_scic.influence import logsumexp
+from sb3_scic.influence import durrieu_mixture_kl, gaussian_log_self_overlap, logsumexp
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
 
@@ -67,13 +67,11 @@ def gaussian_to_mixture_kl(mean: th.Tensor, var: th.Tensor, mix_mean: th.Tensor,
     :return: ``(...)``, not clipped (the approximation can fall slightly below 0 where the truth is 0)
     """
     mean, var = mean.unsqueeze(-2), var.unsqueeze(-2)
-    log_k = math.log(mix_mean.shape[-2])
     diff_sq = (mean - mix_mean).square()
     kl = 0.5 * (mix_var.log() - var.log() + (var + diff_sq) / mix_var - 1.0).sum(dim=-1)
     var_sum = var + mix_var
     log_overlap = -0.5 * ((diff_sq / var_sum) + var_sum.log() + math.log(2.0 * math.pi)).sum(dim=-1)
-    log_self_overlap = -0.5 * th.log(4.0 * math.pi * var.squeeze(-2)).sum(dim=-1)
-    return 0.5 * (log_self_overlap - (logsumexp(-kl, dim=-1) - log_k) - (logsumexp(log_overlap, dim=-1) - log_k))
+    return durrieu_mixture_kl(gaussian_log_self_overlap(var.squeeze(-2)), kl, log_overlap)
 
 
 def categorical_to_mixture_kl(log_probs: th.Tensor, mix_log_probs: th.Tensor) -> th.Tensor:
