@@ -6,7 +6,7 @@ import pytest
 import torch as th
 
 from sb3_scic.influence import CausalInfluenceEstimator
-from sb3_scic.influence.action_validation import HeldoutActionValidation, heldout_groups
+from sb3_scic.influence.action_validation import ActionValidationConfig, HeldoutActionValidation, heldout_groups
 
 SMALL = dict(forward_model_net_arch=(32, 32), n_samples=16, device="cpu")
 
@@ -106,7 +106,7 @@ def test_fixed_decay_keeps_the_accidental_action_dependence():
 
 
 def test_only_the_newest_distinct_heldout_transitions_are_kept():
-    validation = HeldoutActionValidation(2, 12, 0.1, 256, 50, 3.0, 100.0)
+    validation = HeldoutActionValidation(2, 12, ActionValidationConfig(heldout_size=256), base_decay=3.0)
     values = th.arange(1000, dtype=th.float32).view(-1, 1)
     keys = values.view(-1).double() / 1000
     for start in range(0, 1000, 100):

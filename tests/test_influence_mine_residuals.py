@@ -8,7 +8,7 @@ from torch.nn import functional as F
 
 from sb3_scic.influence import CausalInfluenceEstimator
 from sb3_scic.influence.forward_model import Prediction
-from sb3_scic.influence.mine import PairwiseStatisticsNetwork
+from sb3_scic.influence.mine import PairwiseStatisticsNetwork, residual_features
 
 
 def make_estimator(**kwargs) -> CausalInfluenceEstimator:
@@ -16,7 +16,6 @@ def make_estimator(**kwargs) -> CausalInfluenceEstimator:
 
 
 def test_residual_features_exact_values_and_marginal_pairing():
-    estimator = make_estimator()
     generator = th.Generator().manual_seed(0)
     shape = (2, 1, 4, 3)  # (pairs, states, candidates, target dims)
     mean, var = th.randn(shape, generator=generator), th.rand(shape, generator=generator) + 0.5
@@ -29,7 +28,7 @@ def test_residual_features_exact_values_and_marginal_pairing():
     is_zero[0, 0, 2, 0] = 0.0
     samples = th.cat([value, is_zero], dim=-1)
 
-    joint, marginal = estimator._residual_features(Prediction(mean, var, zero_logit), samples, shift=1)
+    joint, marginal = residual_features(Prediction(mean, var, zero_logit), samples, shift=1)
 
     def expected(k_target: int, k_prediction: int) -> th.Tensor:
         v, z = value[:, :, k_target], is_zero[:, :, k_target]
@@ -47,7 +46,7 @@ def test_residual_features_exact_values_and_marginal_pairing():
 
 def test_plain_statistics_network_without_residual_features():
     plain, with_features = make_estimator(statistics_residual_features=False), make_estimator()
-    assert plain._residual_features(Prediction(th.zeros(1), th.ones(1), None), th.zeros(1), 1) is None
+    assert plain.mine_trainer is not None and plain.mine_trainer.config.residual_features is False
     assert plain.statistics_network is not None and plain.statistics_network.residual_layer is None
     assert with_features.statistics_network is not None and with_features.statistics_network.residual_layer is not None
     # Value and flag per target dimension, as the targets themselves.

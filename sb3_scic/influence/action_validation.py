@@ -2,14 +2,10 @@
 
 A plug-in estimate of ``I(S^j_{t+1}; A^i_t | S^i_t)`` reads every dependence of the fitted forward model on
 ``a^i`` as influence. Fitted for many epochs on a finite replay sample, the models also learn dependences
-that hold only on the transitions they were fitted to: on random-action Cooperative Line data (no agent's
-action reaches another's next observation), ``gaussian_kl`` reported 0.0046 nats after 2000 updates of
-batch 256 on 20k transitions with one fixed decay, growing with the updates (0.0014 after 500, 0.0023 after
-1000: ``--steps``), while on transitions the models had not seen the recorded actions predicted no better
-than shuffled ones (``benchmarks/spurious_influence.py``). One weight decay for all pairs cannot tell that
-apart from a real influence that exists in few states (a predator's action reaching another's view): a
-value that removes the first removes the second (decay 30: Line 0.00077 nats, PredatorPrey3 inside the view
-0.023 instead of 0.22; labels ``fixed_action_decay`` and ``fixed_action_decay_30`` of that benchmark).
+that hold only on the transitions they were fitted to: on transitions the models have not seen, the recorded
+actions then predict no better than shuffled ones. One weight decay for all pairs cannot tell that apart
+from a real influence that exists in few states (a predator's action reaching another's view): a value that
+removes the first removes the second.
 
 So the decay of each pair is chosen the way a regularisation strength is chosen by cross-validation, only
 online: a fixed fraction of transitions (whole episodes or buffer blocks where the host says which, see
@@ -17,15 +13,21 @@ online: a fixed fraction of transitions (whole episodes or buffer blocks where t
 likelihood of the recorded actions is compared with that of shuffled ones. A pair whose action pathway
 predicts held-out transitions better (mean gain above one standard error) has its decay
 lowered, any other pair has it raised, by a constant factor, within ``[base, maximum]``.
+
+It tests whether an action dependence holds on new transitions, not whether it is causal: a dependence
+through a common cause (see :attr:`ForwardModelConfig.context_dim`) passes it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import torch as th
 from torch import nn
 
+from sb3_scic.common.validation import integer, real
+from sb3_scic.influence.config_checks import check_fields
 from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel
 
 # Fixed seed of the membership hash: whether a transition is held out depends on its values only, so a
@@ -37,6 +39,44 @@ _DECAY_STEP = 1.25
 _SIGNIFICANCE = 1.0
 # No validation on fewer held-out transitions than this (the standard error would be meaningless).
 _MIN_HELDOUT = 256
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionValidationConfig:
+    """
+    Settings of the held-out validation of the forward models' action weight decay.
+
+    :param heldout_fraction: Fraction of transitions the forward models are not fitted to, in ``[0, 1)``: whole
+        groups given by the host (``train_step``'s ``heldout``; SCIC holds out blocks of 100 consecutive
+        insertions into its buffer), else chosen by a fixed hash of each transition's values, so that a
+        replayed transition is always held out or never. ``0`` turns the validation off: every pair keeps the
+        fixed :attr:`ForwardModelConfig.weight_decay` and the other fields are unused.
+    :param heldout_size: Number of the newest distinct held-out transitions kept for validation.
+    :param interval: Number of training steps between validations.
+    :param max_decay: Largest action weight decay the validation may set; the smallest is
+        :attr:`ForwardModelConfig.weight_decay`.
+    """
+
+    heldout_fraction: float = 0.1
+    heldout_size: int = 8192
+    interval: int = 50
+    max_decay: float = 100.0
+
+    def __post_init__(self) -> None:
+        check_fields(
+            self,
+            {
+                "heldout_fraction": real(low=0.0, high=1.0, high_open=True),
+                "heldout_size": integer(minimum=_MIN_HELDOUT),
+                "interval": integer(minimum=1),
+                "max_decay": real(low=0.0, low_open=True),
+            },
+        )
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any transition is held out (``heldout_fraction > 0``)."""
+        return self.heldout_fraction > 0.0
 
 
 def heldout_groups(group: th.Tensor, fraction: float) -> th.Tensor:
@@ -76,43 +116,26 @@ class HeldoutActionValidation(nn.Module):
     :param n_pairs: Number of ordered agent pairs ``M``.
     :param transition_dim: Number of values of one transition (observations, actions and next
         observations of all agents), the input of the membership hash.
-    :param heldout_fraction: Fraction of transitions held out, in ``(0, 1)``.
-    :param heldout_size: Number of held-out transitions kept for validation (the newest).
-    :param interval: Number of ``train_step`` calls between validations.
-    :param base_decay: Smallest decay, the one every pair starts with.
-    :param max_decay: Largest decay.
+    :param config: The settings; ``heldout_fraction`` must be positive.
+    :param base_decay: Smallest decay, the one every pair starts with (the forward models'
+        ``weight_decay``), in ``(0, config.max_decay]``.
     """
 
     action_weight_decay: th.Tensor
     membership_projection: th.Tensor
 
-    def __init__(
-        self,
-        n_pairs: int,
-        transition_dim: int,
-        heldout_fraction: float,
-        heldout_size: int,
-        interval: int,
-        base_decay: float,
-        max_decay: float,
-    ) -> None:
+    def __init__(self, n_pairs: int, transition_dim: int, config: ActionValidationConfig, base_decay: float) -> None:
         super().__init__()
-        if not 0.0 < heldout_fraction < 1.0:
-            raise ValueError(f"heldout_fraction must be in (0, 1) for held-out validation, got {heldout_fraction}")
-        if heldout_size < _MIN_HELDOUT:
-            raise ValueError(f"heldout_size must be at least {_MIN_HELDOUT}, got {heldout_size}")
-        if interval < 1:
-            raise ValueError(f"decay_validation_interval must be positive, got {interval}")
-        if not 0.0 < base_decay <= max_decay:  # also rejects NaN
+        if not config.enabled:
+            raise ValueError("held-out validation needs ActionValidationConfig.heldout_fraction > 0, got 0")
+        if not 0.0 < base_decay <= config.max_decay:  # also rejects NaN
             raise ValueError(
-                "held-out validation needs 0 < forward_model_weight_decay <= max_forward_model_weight_decay, "
-                f"got {base_decay} and {max_decay} (heldout_fraction=0 gives one fixed decay, 0 included)"
+                "held-out validation needs 0 < ForwardModelConfig.weight_decay (forward_model_weight_decay) <= "
+                f"ActionValidationConfig.max_decay (max_forward_model_weight_decay), got {base_decay} and "
+                f"{config.max_decay} (heldout_fraction=0 gives one fixed decay, 0 included)"
             )
-        self.heldout_fraction = heldout_fraction
-        self.heldout_size = heldout_size
-        self.interval = interval
+        self.config = config
         self.base_decay = base_decay
-        self.max_decay = max_decay
         generator = th.Generator().manual_seed(_MEMBERSHIP_SEED)
         projection = th.randn(transition_dim, generator=generator, dtype=th.float64)
         self.register_buffer("membership_projection", projection, persistent=False)
@@ -121,10 +144,15 @@ class HeldoutActionValidation(nn.Module):
         self.n_steps = 0
         self.last_gain: th.Tensor | None = None
 
+    @property
+    def heldout_fraction(self) -> float:
+        """Fraction of transitions held out (:attr:`ActionValidationConfig.heldout_fraction`)."""
+        return self.config.heldout_fraction
+
     def extra_repr(self) -> str:
         return (
-            f"heldout_fraction={self.heldout_fraction}, heldout_size={self.heldout_size}, interval={self.interval}, "
-            f"decay=[{self.base_decay}, {self.max_decay}]"
+            f"heldout_fraction={self.config.heldout_fraction}, heldout_size={self.config.heldout_size}, "
+            f"interval={self.config.interval}, decay=[{self.base_decay}, {self.config.max_decay}]"
         )
 
     def membership_key(self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
@@ -141,7 +169,30 @@ class HeldoutActionValidation(nn.Module):
 
     def is_heldout(self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
         """:return: ``(B,)`` bool, true for the transitions that are held out (see :meth:`membership_key`)."""
-        return self.membership_key(obs, actions, next_obs) < self.heldout_fraction
+        return self.membership_key(obs, actions, next_obs) < self.config.heldout_fraction
+
+    def hold_out(
+        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor, context: th.Tensor, heldout: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """
+        Keep a batch's held-out transitions (:meth:`add`) and return the others, the ones to fit.
+
+        :param obs: Observations ``(B, N, obs_dim)``.
+        :param actions: Actions ``(B, N, action_dim)``.
+        :param next_obs: Next observations ``(B, N, obs_dim)``.
+        :param context: Per-transition context ``(B, context_dim)``.
+        :param heldout: ``(B,)`` bool, which transitions the host holds out; ``None``: the membership hash decides.
+        :return: ``obs``, ``actions``, ``next_obs`` and ``context`` of the transitions not held out.
+        """
+        if heldout is None:
+            key = self.membership_key(obs, actions, next_obs)
+            heldout = key < self.config.heldout_fraction
+            key = key[heldout]
+        else:  # the key then only identifies the held-out transitions (no duplicates kept)
+            key = self.membership_key(obs[heldout], actions[heldout], next_obs[heldout])
+        self.add(key, obs[heldout], actions[heldout], next_obs[heldout], context[heldout])
+        kept = ~heldout
+        return obs[kept], actions[kept], next_obs[kept], context[kept]
 
     def add(self, key: th.Tensor, *transitions: th.Tensor) -> None:
         """
@@ -163,10 +214,10 @@ class HeldoutActionValidation(nn.Module):
         if key.shape[0] == 0:
             return
         if self.heldout is None:
-            self.heldout = tuple(x[-self.heldout_size :] for x in (key, *transitions))
+            self.heldout = tuple(x[-self.config.heldout_size :] for x in (key, *transitions))
         else:
             self.heldout = tuple(
-                th.cat([kept.to(x.device), x])[-self.heldout_size :]
+                th.cat([kept.to(x.device), x])[-self.config.heldout_size :]
                 for kept, x in zip(self.heldout, (key, *transitions), strict=True)
             )
 
@@ -180,7 +231,7 @@ class HeldoutActionValidation(nn.Module):
         :return: Whether a validation took place.
         """
         self.n_steps += 1
-        if self.n_steps % self.interval != 0 or self.heldout is None or self.heldout[0].shape[0] < _MIN_HELDOUT:
+        if self.n_steps % self.config.interval != 0 or self.heldout is None or self.heldout[0].shape[0] < _MIN_HELDOUT:
             return False
         obs, actions, next_obs, context = (x.to(self.action_weight_decay.device) for x in self.heldout[1:])
         permutation = th.randperm(obs.shape[0], generator=generator, device=obs.device)
@@ -191,6 +242,6 @@ class HeldoutActionValidation(nn.Module):
         standard_error = gain.std(dim=1) / math.sqrt(gain.shape[1])
         generalizes = mean > _SIGNIFICANCE * standard_error
         decay = th.where(generalizes, self.action_weight_decay / _DECAY_STEP, self.action_weight_decay * _DECAY_STEP)
-        self.action_weight_decay.copy_(decay.clamp(self.base_decay, self.max_decay))
+        self.action_weight_decay.copy_(decay.clamp(self.base_decay, self.config.max_decay))
         self.last_gain = mean
         return True

@@ -1,7 +1,8 @@
-"""Gaussian forward models ``p(s^j_{t+1} | s^i_t, a^i_t)`` for every ordered pair of agents ``i != j``."""
+"""Gaussian forward models ``p(s^j_{t+1} | s^i_t, a^i_t)`` for every ordered pair of agents ``i != j``, and their training."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -11,6 +12,9 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_scic.common.batched_mlp import BatchedLinear, BatchedMLP, make_activation
+from sb3_scic.common.validation import integer, real
+from sb3_scic.influence.config_checks import check_fields, flag, freeze_net_arch, network_checks
+from sb3_scic.influence.numerics import random_subset
 
 
 def ordered_pairs(n_agents: int) -> tuple[list[int], list[int]]:
@@ -27,6 +31,69 @@ def ordered_pairs(n_agents: int) -> tuple[list[int], list[int]]:
                 sources.append(i)
                 targets.append(j)
     return sources, targets
+
+
+@dataclasses.dataclass(frozen=True)
+class ForwardModelConfig:
+    """
+    Settings of the pairwise forward models: their networks, normalisation and training.
+
+    :param net_arch: Hidden layer sizes of each pairwise forward model (at least one).
+    :param activation_fn: Activation function of the forward models.
+    :param learning_rate: Adam learning rate.
+    :param weight_decay: Decoupled weight decay of the action-input weights only (each step shrinks them by
+        ``learning_rate * weight_decay``, then takes the Adam step); the rest of the models is not decayed.
+        A plug-in estimate of the mutual information reads every dependence of the fitted model on the action
+        as influence: a dependence that the data keep renewing survives the decay, one fitted to a few
+        samples fades. Decaying the state pathway as well would also smooth where an influence starts and
+        stops. ``0``: plain Adam. With held-out validation (:class:`ActionValidationConfig`) this is each
+        pair's smallest decay, where it starts.
+    :param batch_size: Number of transitions of each training batch on which the models take their gradient
+        step (a random subset; the normalisation statistics still see the whole batch); the whole batch if
+        ``None``.
+    :param min_std: Floor of the predicted standard deviation, in normalised target units. It bounds how
+        sharp a prediction can be, hence the influence reported for deterministic dynamics.
+    :param max_std: Ceiling of the predicted standard deviation, in normalised target units.
+    :param clip_obs: Normalised observations and targets are clipped to ``[-clip_obs, clip_obs]``.
+    :param point_mass_at_zero: Every target dimension gets a learned probability of being exactly zero (slots
+        of entities out of view, padding) next to the Gaussian of its non-zero values, and is normalised with
+        the statistics of its non-zero values: a plain Gaussian on such slots invents influence (see
+        :class:`PairwiseGaussianForwardModel`). ``False``: plain Gaussians.
+    :param context_dim: Size of a per-transition context the models read while they are fitted, ``0`` for
+        none; influence is scored at context 0. A replay buffer mixes the transitions of many behaviour
+        policies, and which one acted shows in agent ``i``'s action and in agent ``j``'s next observation
+        alike: fitted without it, the models read that common cause as an effect of ``a^i``. Given each
+        transition's age in the buffer (0 for the newest), influence at context 0 is that of the newest
+        policy's transitions, where ``a^i`` varies given ``s^i`` only by exploration noise.
+    """
+
+    net_arch: Sequence[int] = (64, 64)
+    activation_fn: type[nn.Module] = nn.ReLU
+    learning_rate: float = 1e-3
+    weight_decay: float = 3.0
+    batch_size: int | None = None
+    min_std: float = 1e-2
+    max_std: float = 10.0
+    clip_obs: float = 10.0
+    point_mass_at_zero: bool = True
+    context_dim: int = 0
+
+    def __post_init__(self) -> None:
+        check_fields(
+            self,
+            {
+                **network_checks(),
+                "weight_decay": real(low=0.0),
+                "min_std": real(low=0.0, low_open=True),
+                "max_std": real(low=0.0, low_open=True),
+                "clip_obs": real(low=0.0, low_open=True),
+                "point_mass_at_zero": flag(),
+                "context_dim": integer(minimum=0),
+            },
+        )
+        if not self.min_std < self.max_std:
+            raise ValueError(f"ForwardModelConfig needs min_std < max_std, got {self.min_std} and {self.max_std}")
+        freeze_net_arch(self)
 
 
 class Prediction(NamedTuple):
@@ -157,6 +224,34 @@ class PairwiseGaussianForwardModel(nn.Module):
         )
         self.activation = make_activation(activation_fn)
         self.trunk = BatchedMLP(self.n_pairs, width, self.n_outputs * self.target_dim, net_arch[1:], activation_fn)
+
+    @classmethod
+    def from_config(
+        cls, n_agents: int, obs_dim: int, action_dim: int, target_indices: Sequence[int], config: ForwardModelConfig
+    ) -> PairwiseGaussianForwardModel:
+        """
+        The forward models of a team with the network and normalisation settings of ``config``.
+
+        :param n_agents: Number of agents ``N``.
+        :param obs_dim: Size of every agent's (zero-padded) observation.
+        :param action_dim: Size of every agent's action.
+        :param target_indices: Indices of agent ``j``'s next observation that form the predicted target.
+        :param config: The settings (its training settings are :class:`ForwardModelTrainer`'s).
+        :return: The untrained models, initialised from the global random stream.
+        """
+        return cls(
+            n_agents,
+            obs_dim,
+            action_dim,
+            target_indices,
+            net_arch=config.net_arch,
+            activation_fn=config.activation_fn,
+            min_std=config.min_std,
+            max_std=config.max_std,
+            clip_obs=config.clip_obs,
+            point_mass_at_zero=config.point_mass_at_zero,
+            context_dim=config.context_dim,
+        )
 
     # --- data plumbing -------------------------------------------------------------------------------
     def by_source(self, x: th.Tensor) -> th.Tensor:
@@ -322,3 +417,77 @@ class PairwiseGaussianForwardModel(nn.Module):
         # -log p0 where the target is zero, -log(1 - p0) + Gaussian NLL elsewhere.
         nll = non_zero * (gaussian_nll + F.softplus(zero_logit)) + (1.0 - non_zero) * F.softplus(-zero_logit)
         return nll, squared_error, var, non_zero
+
+
+class ForwardModelTrainer:
+    """
+    Gradient steps of the forward models: Gaussian negative log-likelihood on replay transitions, with Adam
+    and the decoupled decay of the action-input weights (:attr:`ForwardModelConfig.weight_decay`).
+
+    The decay is applied by hand before the Adam step rather than through an optimizer option: it acts on
+    the action weights only, with one strength per pair when held-out validation sets them, and the
+    optimizer stays one plain Adam group whatever the decay.
+
+    :param model: The forward models to train (the optimizer is made for its parameters, on their device).
+    :param config: Training settings: ``learning_rate``, ``weight_decay`` and ``batch_size``.
+    """
+
+    def __init__(self, model: PairwiseGaussianForwardModel, config: ForwardModelConfig) -> None:
+        self.model = model
+        self.config = config
+        self.optimizer = th.optim.Adam(model.parameters(), lr=config.learning_rate)
+
+    def step(
+        self,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        next_obs: th.Tensor,
+        context: th.Tensor | None,
+        action_weight_decay: th.Tensor | None,
+        generator: th.Generator | None,
+    ) -> dict[str, float]:
+        """
+        One gradient step on a batch of transitions (a random subset of ``batch_size`` of them, if larger).
+
+        :param obs: Observations ``(B, N, obs_dim)``.
+        :param actions: Actions ``(B, N, action_dim)``.
+        :param next_obs: Next observations ``(B, N, obs_dim)``.
+        :param context: Per-transition context ``(B, context_dim)``, or ``None`` (zeros).
+        :param action_weight_decay: Per-pair decay ``(M,)`` of the action weights (set by held-out validation),
+            or ``None`` for the config's fixed ``weight_decay``.
+        :param generator: Generator of the subset; the global one if ``None``.
+        :return: ``forward_model_nll`` (mean over pairs, summed over target dimensions), ``forward_model_mse``
+            and ``forward_model_std`` (normalised units); empty for an empty batch, which takes no step.
+        """
+        batch_size = obs.shape[0]
+        if batch_size == 0:
+            return {}
+        if self.config.batch_size is not None and batch_size > self.config.batch_size:
+            subset = random_subset(batch_size, self.config.batch_size, generator, obs.device)
+            obs, actions, next_obs = obs[subset], actions[subset], next_obs[subset]
+            context = None if context is None else context[subset]
+        nll, squared_error, std = self.model.negative_log_likelihood(obs, actions, next_obs, context)
+        # Pairs have separate parameters: summing keeps each pair's gradient independent of N.
+        self.optimizer.zero_grad(set_to_none=True)
+        nll.sum().backward()
+        self.decay_action_weights(action_weight_decay)
+        self.optimizer.step()
+        return {
+            "forward_model_nll": nll.mean().item(),
+            "forward_model_mse": squared_error.mean().item(),
+            "forward_model_std": std.mean().item(),
+        }
+
+    @th.no_grad()
+    def decay_action_weights(self, action_weight_decay: th.Tensor | None) -> None:
+        """
+        Shrink the action-input weights by ``learning_rate * decay`` (decoupled weight decay, as AdamW).
+
+        :param action_weight_decay: Per-pair decay ``(M,)``, or ``None`` for the config's ``weight_decay``.
+        """
+        learning_rate = self.optimizer.param_groups[0]["lr"]
+        if action_weight_decay is not None:
+            shrink = 1.0 - learning_rate * action_weight_decay
+            self.model.action_layer.weight.mul_(shrink.view(-1, 1, 1))
+        elif self.config.weight_decay > 0.0:
+            self.model.action_layer.weight.mul_(1.0 - learning_rate * self.config.weight_decay)

@@ -8,18 +8,70 @@ with equality at ``T = log p(s' | s, a) / p(s' | s) + const``. The gradient of t
 ``E[exp(T) grad T] / E[exp T]``, is biased when the denominator is estimated on a mini-batch; MINE
 replaces the denominator by an exponential moving average over batches. We keep that average in the
 log domain so that large statistics never overflow.
+
+:class:`MineTrainer` trains the statistics networks on targets drawn from the forward models for candidate
+actions, and gives the per-state estimate of the Monte-Carlo scoring.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
 import torch as th
 from torch import nn
+from torch.nn import functional as F
 
 from sb3_scic.common.batched_mlp import BatchedLinear, BatchedMLP, make_activation
-from sb3_scic.influence.numerics import log_mean_exp
+from sb3_scic.common.validation import real
+from sb3_scic.influence.config_checks import check_fields, flag, freeze_net_arch, network_checks
+from sb3_scic.influence.forward_model import PairwiseGaussianForwardModel, Prediction
+from sb3_scic.influence.numerics import log_mean_exp, logsumexp, random_subset
+
+# Residual features are clipped to [-10, 10]: beyond that a target is simply implausible under the
+# prediction, and unbounded inputs would make the first layer diverge.
+_RESIDUAL_CLIP = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class MineConfig:
+    """
+    Settings of the MINE statistics networks and their training.
+
+    :param net_arch: Hidden layer sizes of each pairwise statistics network (at least one).
+    :param activation_fn: Activation function of the statistics networks.
+    :param learning_rate: Adam learning rate.
+    :param batch_size: Number of states of each training batch on which the networks are trained (a random
+        subset, each state with ``n_samples`` candidates); the whole batch if ``None``.
+    :param moving_average_rate: Weight of the current batch in MINE's moving average of the denominator
+        ``E[exp T]``, in ``(0, 1]``.
+    :param residual_features: The networks also read, for every sample, where its target lies under the
+        forward model's prediction for the sample's own action: the standardised residual of every target
+        dimension and, with the forward models' point mass at zero, the log-probability of its "is zero" flag
+        (both clipped to ``[-10, 10]``). ``T`` stays a function of ``(s^i, a^i, s'^j)`` trained on the
+        Donsker-Varadhan bound; the features only give it the coordinates in which the optimum
+        ``log p(s' | s, a) / p(s' | s)`` is simple, without which an influence that exists in few states is
+        learned far too slowly. ``False``: the plain statistics network of MINE.
+    """
+
+    net_arch: Sequence[int] = (64, 64)
+    activation_fn: type[nn.Module] = nn.ReLU
+    learning_rate: float = 1e-3
+    batch_size: int | None = 128
+    moving_average_rate: float = 0.01
+    residual_features: bool = True
+
+    def __post_init__(self) -> None:
+        check_fields(
+            self,
+            {
+                **network_checks(),
+                "moving_average_rate": real(low=0.0, high=1.0, low_open=True),
+                "residual_features": flag(),
+            },
+        )
+        freeze_net_arch(self)
 
 
 def donsker_varadhan_bound(t_joint: th.Tensor, t_marginal: th.Tensor, dim: int | tuple[int, ...]) -> th.Tensor:
@@ -162,3 +214,180 @@ def update_log_moving_average(
     if not initialized:
         return log_batch_mean.detach().clone()
     return th.logaddexp(log_moving_average + math.log1p(-rate), log_batch_mean.detach() + math.log(rate))
+
+
+def sample_shift(n_samples: int, generator: th.Generator | None, device: th.device) -> int:
+    """
+    The cyclic shift that pairs each candidate with the target of another for the marginal samples.
+
+    A shift by ``1..K-1`` is a derangement: each candidate meets a target generated from another, independent
+    one. Candidates are i.i.d., so one shift can serve a whole call (one device sync).
+
+    :param n_samples: Number of candidates ``K`` per state.
+    :param generator: Generator of the draw; the global one if ``None``.
+    :param device: Device of the generator.
+    :return: The shift, uniform in ``[1, K - 1]``.
+    """
+    return int(th.randint(1, n_samples, (1,), generator=generator, device=device).item())
+
+
+def sample_targets(prediction: Prediction, generator: th.Generator | None) -> th.Tensor:
+    """
+    Targets drawn from the forward models' prediction, as the statistics networks read them.
+
+    :param prediction: Prediction for the candidates, each part ``(M, b, K, D)``.
+    :param generator: Generator of the draws; the global one if ``None``.
+    :return: ``(M, b, K, D)`` normalised values, or with a point mass at zero ``(M, b, K, 2 D)``: the values
+        (zero where the drawn flag is set) followed by the "is zero" flags.
+    """
+    mean, var, zero_logit = prediction
+    noise = th.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+    value = noise.mul_(var.sqrt()).add_(mean)
+    if zero_logit is None:
+        return value
+    uniform = th.rand(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+    is_zero = (uniform < th.sigmoid(zero_logit)).to(mean.dtype)
+    return th.cat([value.mul_(1.0 - is_zero), is_zero], dim=-1)
+
+
+def residual_features(prediction: Prediction, samples: th.Tensor, shift: int) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Where each joint and marginal sample's target lies under the prediction for the sample's action.
+
+    :param prediction: Forward-model prediction for the candidates ``(M, b, K, D)``.
+    :param samples: Targets drawn from it (:func:`sample_targets`).
+    :param shift: The marginal samples' shift (see :meth:`PairwiseStatisticsNetwork.forward`).
+    :return: The features of the joint and of the marginal samples, each ``(M, b, K, D)`` (standardised
+        residuals) or, with the atom, ``(M, b, K, 2 D)`` (residuals, zero for a zero target, and the
+        log-probability of the drawn flag), clipped to ``[-10, 10]``.
+    """
+    mean, var, zero_logit = prediction
+    std = var.sqrt()
+
+    def features(targets: th.Tensor) -> th.Tensor:
+        if zero_logit is None:
+            return ((targets - mean) / std).clamp_(-_RESIDUAL_CLIP, _RESIDUAL_CLIP)
+        value, is_zero = targets.split(mean.shape[-1], dim=-1)
+        # A zero target has no Gaussian residual; its flag's log-probability says how likely it was.
+        residual = ((value - mean) / std).mul_(1.0 - is_zero).clamp_(-_RESIDUAL_CLIP, _RESIDUAL_CLIP)
+        flag_log_prob = th.where(is_zero.bool(), F.logsigmoid(zero_logit), F.logsigmoid(-zero_logit))
+        return th.cat([residual, flag_log_prob.clamp_(min=-_RESIDUAL_CLIP)], dim=-1)
+
+    return features(samples), features(samples.roll(shift, dims=2))
+
+
+class MineTrainer:
+    """
+    MINE on the forward models' samples: the statistics networks' training step and per-state estimate.
+
+    Joint samples are ``(a_k, s'_k)`` with ``s'_k`` drawn from the forward models for candidate ``a_k``;
+    marginal samples pair ``a_k`` with the target of another candidate (a cyclic shift, see
+    :func:`sample_shift`), so that both come from one forward pass.
+
+    :param network: The statistics networks (the optimizer is made for its parameters, on their device).
+    :param config: Training settings: ``learning_rate``, ``batch_size``, ``moving_average_rate`` and
+        ``residual_features`` (which must match whether ``network`` reads residuals).
+    """
+
+    def __init__(self, network: PairwiseStatisticsNetwork, config: MineConfig) -> None:
+        if config.residual_features != (network.residual_layer is not None):
+            raise ValueError(
+                f"MineConfig.residual_features is {config.residual_features}, but the statistics network "
+                f"{'does not read' if config.residual_features else 'reads'} residual features"
+            )
+        self.network = network
+        self.config = config
+        self.optimizer = th.optim.Adam(network.parameters(), lr=config.learning_rate)
+
+    def statistics(
+        self, pair_obs: th.Tensor, pair_actions: th.Tensor, prediction: Prediction, shift: int, generator: th.Generator | None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """
+        ``T`` of joint and marginal samples drawn from the prediction for the candidates.
+
+        :param pair_obs: Normalised source observations ``(M, b, input_dim)``.
+        :param pair_actions: Candidate actions ``(M, b, K, action_dim)``.
+        :param prediction: The forward models' prediction for them, each part ``(M, b, K, D)``.
+        :param shift: The marginal samples' shift (:func:`sample_shift`).
+        :param generator: Generator of the target draws; the global one if ``None``.
+        :return: ``T`` of the joint and of the marginal samples, each ``(M, b, K)``.
+        """
+        with th.no_grad():
+            samples = sample_targets(prediction, generator)
+            residuals = residual_features(prediction, samples, shift) if self.config.residual_features else None
+        return self.network(pair_obs, pair_actions, samples, shift, residuals)
+
+    def subset(self, obs: th.Tensor, generator: th.Generator | None) -> th.Tensor:
+        """
+        :param obs: A training batch of observations ``(B, N, obs_dim)``.
+        :param generator: Generator of the subset; the global one if ``None``.
+        :return: ``batch_size`` of its states drawn at random, or all of them if not more.
+        """
+        batch_size = obs.shape[0]
+        if self.config.batch_size is not None and batch_size > self.config.batch_size:
+            return obs[random_subset(batch_size, self.config.batch_size, generator, obs.device)]
+        return obs
+
+    def step(
+        self,
+        forward_model: PairwiseGaussianForwardModel,
+        pair_obs: th.Tensor,
+        pair_actions: th.Tensor,
+        shift: int,
+        chunk_size: int,
+        moving_average: tuple[th.Tensor, th.Tensor],
+        generator: th.Generator | None,
+    ) -> dict[str, float]:
+        """
+        One gradient step of the statistics networks on the bias-corrected Donsker-Varadhan bound.
+
+        The loss is a mean over states, so it is accumulated ``chunk_size`` states at a time (the gradient of
+        the sum equals that of the whole batch): small temporaries are much faster on CPU than one
+        ``(M, B, 2K, width)`` tensor, and memory stays bounded for any batch size.
+
+        :param forward_model: The forward models the targets are drawn from (not trained here).
+        :param pair_obs: Normalised source observations ``(M, B, input_dim)``.
+        :param pair_actions: Candidate actions ``(M, B, K, action_dim)``.
+        :param shift: The marginal samples' shift (:func:`sample_shift`).
+        :param chunk_size: Number of states per chunk.
+        :param moving_average: The log moving average of ``E[exp T_marginal]`` per pair ``(M,)`` and whether it
+            holds a value yet (a bool scalar), both updated in place.
+        :param generator: Generator of the target draws; the global one if ``None``.
+        :return: ``mine_bound`` (pooled Donsker-Varadhan bound, mean over pairs), ``mine_loss`` and
+            ``mine_log_moving_average`` (mean over pairs).
+        """
+        log_moving_average, moving_average_initialized = moving_average
+        n_pairs, batch_size = pair_obs.shape[:2]
+        initialized = bool(moving_average_initialized.item())
+        log_denominator = log_moving_average.clone()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss_sum = 0.0
+        joint_mean = th.zeros(n_pairs, device=pair_obs.device)
+        log_marginal_parts = []
+        for start in range(0, batch_size, chunk_size):
+            chunk_obs = pair_obs[:, start : start + chunk_size]
+            chunk_actions = pair_actions[:, start : start + chunk_size]
+            weight = chunk_obs.shape[1] / batch_size
+            with th.no_grad():
+                prediction = forward_model(chunk_obs, chunk_actions)
+            t_joint, t_marginal = self.statistics(chunk_obs, chunk_actions, prediction, shift, generator)
+            if not initialized and start == 0:
+                # No moving average yet: the first chunk's own denominator stands in for it.
+                log_denominator = log_mean_exp(t_marginal.detach(), dim=(1, 2))
+            loss = corrected_dv_loss(t_joint, t_marginal, log_denominator).sum() * weight
+            loss.backward()
+            loss_sum += loss.item()
+            joint_mean += t_joint.detach().mean(dim=(1, 2)) * weight
+            log_marginal_parts.append(log_mean_exp(t_marginal.detach(), dim=(1, 2)) + math.log(weight))
+        self.optimizer.step()
+
+        log_marginal = logsumexp(th.stack(log_marginal_parts), dim=0)
+        log_moving_average.copy_(
+            update_log_moving_average(log_moving_average, log_marginal, self.config.moving_average_rate, initialized)
+        )
+        moving_average_initialized.fill_(True)
+        return {
+            "mine_bound": (joint_mean - log_marginal).mean().item(),
+            "mine_loss": loss_sum / n_pairs,
+            "mine_log_moving_average": log_moving_average.mean().item(),
+        }

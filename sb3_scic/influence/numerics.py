@@ -1,4 +1,4 @@
-"""Reductions in the log domain that stay clear of denormal floats.
+"""Reductions in the log domain that stay clear of denormal floats, and the random subsets of a batch.
 
 On x86 CPUs, arithmetic on denormal floats (below about 1e-38 in float32) takes a slow microcode
 path, about a hundred times slower than normal floats. ``exp`` of a very negative number, as happens
@@ -40,3 +40,16 @@ def log_mean_exp(x: th.Tensor, dim: int | tuple[int, ...]) -> th.Tensor:
     dims = (dim,) if isinstance(dim, int) else dim
     count = math.prod(x.shape[d] for d in dims)
     return logsumexp(x, dims) - math.log(count)
+
+
+def random_subset(batch_size: int, size: int, generator: th.Generator | None, device: th.device) -> th.Tensor:
+    """
+    Indices of ``size`` distinct rows out of ``batch_size``, in random order.
+
+    :param batch_size: Number of rows to choose from.
+    :param size: Number of rows chosen (at most ``batch_size``).
+    :param generator: Generator of the permutation; the global one if ``None``.
+    :param device: Device of the generator and of the indices.
+    :return: ``(size,)`` long tensor.
+    """
+    return th.randperm(batch_size, generator=generator, device=device)[:size]
