@@ -10,13 +10,13 @@ A forward model that fits the finite sample's accidental dependence on the actio
 influence in both (a plug-in estimate picks up roughly its effective action parameters over the sample
 size, per target dimension). Measured with the small budget below (gaussian_kl, 1000 updates of batch
 256 on 10,000 transitions, 1000 held-out states): without weight decay of the action input
-(``forward_model_weight_decay=0, heldout_fraction=0``, the code before it) the noise actions keep 33 % of
+(``forward_model_weight_decay=0, heldout_fraction=0``, as in the literal preset) the noise actions keep 33 % of
 the recorded-action CI and Line3 reports 1.34 times PredatorPrey3's; with one fixed decay
 (``heldout_fraction=0``) 13 % and 64 %; with the default, each pair's decay set by validation on held-out
 episodes, 3.7 % and 4.1 % (on held-out single transitions instead of episodes, 4.7 % and 28 %). The issue
 asks for 20 % on both, the bounds here; a return to the fixed decay fails the Line3 one. The full budget of
 ``benchmarks/spurious_influence.py`` (20,000 transitions, 2000 updates) is the slow test.
-These figures were measured with per-state estimates clipped at zero, the default then; gaussian_kl's
+These figures were measured with per-state estimates clipped at zero (``clip_at_zero=True``); gaussian_kl's
 controls are the same unclipped at the benchmark's budget (``--label current``). MINE is not tested here:
 its floor was that clip (``python -m benchmarks.spurious_influence --diagnose``), and its one-step estimate
 needs the benchmark's budget.

@@ -46,9 +46,8 @@ class AmortizedInfluence(nn.Module):
     :param memory_size: Number of scored states kept (the latest ones); with ``s`` states scored per update
         the memory spans ``memory_size / s`` updates, which bounds how old a training target can be. The
         estimator keeps changing (its forward models' action decays move with their held-out validation),
-        so older targets bias the network's mean: with 1024 states (85 updates at SCIC's 12 per update) the
-        bonus of ``benchmarks/scic_freshness.py`` was 1.22 times the fresh mean at update 600 (MINE, seed 0,
-        single transitions held out by the forward models), with 512 at most 1.18 in the committed runs.
+        so older targets bias the network's mean; a memory that spans fewer updates follows it more closely
+        (``benchmarks/scic_freshness.py`` measures the bias).
     :param batch_size: States per training step, drawn from the memory.
     :param train_steps: Training steps per update.
     :param correlation_margin: ``validated`` needs the network's (averaged) correlation with fresh scores to be
