@@ -6,7 +6,8 @@ Train independent learners from the command line, on the same schedule and setti
 
 The budget and the evaluation period count joint steps of the game, as for ``python -m sb3_scic.train``. The
 run writes ``<folder>/independent_td3/<task>_<seed>/``: ``model.zip`` (load with ``IndependentTD3.load`` or
-SB3's ``TD3.load``), ``evaluations.csv`` (greedy team-mean return) and ``config.json``.
+SB3's ``TD3.load``), ``evaluations.csv`` (greedy team-mean return) and ``config.json``. Torch runs with one
+thread unless ``--num-threads N`` (``--threads N`` is the same option) says otherwise.
 """
 
 from __future__ import annotations
@@ -17,11 +18,11 @@ import json
 import pathlib
 from collections.abc import Sequence
 
-import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_scic.baselines.evaluation import IndependentEvalCallback
 from sb3_scic.baselines.independent_td3 import train_independent
+from sb3_scic.common.threads import add_num_threads_argument, torch_threads
 
 
 def _json_dict(text: str) -> dict:
@@ -50,7 +51,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--eval-seed", type=int, default=10_000, help="seed of the first evaluation episode")
     parser.add_argument("-f", "--log-folder", type=pathlib.Path, default=pathlib.Path("logs"))
     parser.add_argument("-tb", "--tensorboard-log", default=None)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    add_num_threads_argument(parser, "--threads")
     parser.add_argument("--verbose", type=int, default=1)
     return parser.parse_args(argv)
 
@@ -63,7 +64,12 @@ def main(argv: Sequence[str] | None = None) -> pathlib.Path:
     :return: the run's folder
     """
     args = parse_args(argv)
-    th.set_num_threads(args.threads)
+    with torch_threads(args.num_threads):
+        return _train(args)
+
+
+def _train(args: argparse.Namespace) -> pathlib.Path:
+    """Train, evaluate and save the run that ``args`` describe; returns its folder."""
     run_dir = args.log_folder / "independent_td3" / f"{args.env.split('/')[-1]}_{args.seed}"
     run_dir.mkdir(parents=True, exist_ok=True)
     config = {key: str(value) if isinstance(value, pathlib.Path) else value for key, value in vars(args).items()}

@@ -11,6 +11,8 @@ Examples::
     python -m sb3_scic.experiments run --grid paper --address auto --out /shared/scic-paper   # on a Ray cluster
 
 Re-running the same command continues the grid; with a larger ``--timesteps`` or ``--seeds`` it extends it.
+Torch runs with one thread, in this process and in every run of the grid, unless ``--num-threads N`` says
+otherwise (a run with N threads holds N of Ray's CPUs).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sb3_scic.common.threads import add_num_threads_argument, torch_threads
 from sb3_scic.experiments.grids import GRIDS, Grid, check_steps, custom_grid, expand, grid_from_file, split_available
 from sb3_scic.experiments.methods import METHODS
 from sb3_scic.experiments.run import RunSettings
@@ -77,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--timesteps", type=_count, default=None, help="env steps per run, e.g. 2e6 (default: the grid's)")
     run.add_argument("--out", type=Path, default=Path("experiments"))
     run.add_argument("--address", default=None, help="Ray cluster to join: auto or HOST:PORT (default: start a local Ray)")
-    run.add_argument("--max-concurrent", type=_count, default=None, help="runs at once (default: one per CPU)")
+    run.add_argument("--max-concurrent", type=_count, default=None, help="runs at once (default: one per --num-threads CPUs)")
     run.add_argument("--num-cpus", type=_count, default=None, help="CPUs of the local Ray instance (default: all)")
     run.add_argument("--eval-freq", type=_count, default=RunSettings.eval_freq)
     run.add_argument(
@@ -101,10 +104,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--keep-replay-buffer", action="store_true", help="finished runs keep their replay buffer, so the grid can be extended"
     )
+    add_num_threads_argument(run)
     plot = commands.add_parser("plot", help="figures and the table of final returns from a grid's CSVs")
     plot.add_argument("--out", type=Path, default=Path("experiments"))
     plot.add_argument("--reps", type=_count, default=2000, help="bootstrap replications")
     plot.add_argument("--bootstrap-seed", type=int, default=0)
+    add_num_threads_argument(plot)
     return parser
 
 
@@ -149,6 +154,7 @@ def _run(args: argparse.Namespace) -> int:
             address=args.address,
             max_concurrent=args.max_concurrent,
             num_cpus=args.num_cpus,
+            num_threads=args.num_threads,
         )
     except KeyboardInterrupt:
         print(f"interrupted; re-run the same command to resume the grid in {args.out}", file=sys.stderr)
@@ -177,6 +183,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: the exit status (1 when a run failed, 2 for bad input, 130 when interrupted)
     """
     args = _parser().parse_args(argv)
+    with torch_threads(args.num_threads):
+        return _command(args)
+
+
+def _command(args: argparse.Namespace) -> int:
+    """Run the parsed subcommand; returns the exit status as :func:`main` does."""
     try:
         if args.command == "plot":
             from sb3_scic.experiments.figures import write_report

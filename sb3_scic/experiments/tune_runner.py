@@ -27,6 +27,7 @@ from typing import Any
 
 import torch as th
 
+from sb3_scic.common.threads import DEFAULT_NUM_THREADS
 from sb3_scic.experiments.grids import Grid, RunSpec
 from sb3_scic.experiments.independent_run import create_run
 from sb3_scic.experiments.run import RunSettings, atomic_write, complete_checkpoints
@@ -54,7 +55,9 @@ class GridTrainable(tune.Trainable):
     """A run of the grid as a Ray Tune trainable: one iteration trains up to the run's next checkpoint."""
 
     def setup(self, config: dict[str, Any]) -> None:
-        th.set_num_threads(1)
+        # Each trial holds as many of Ray's CPUs as it runs torch threads (see _fit), so the trials of a
+        # machine never ask for more cores than it has.
+        th.set_num_threads(config.get("num_threads", DEFAULT_NUM_THREADS))
         spec = RunSpec.from_dict(config["spec"])
         self.folder = run_dir(Path(config["out"]), spec)
         self.run = self._guarded(lambda: create_run(spec, self.folder, RunSettings(**config["settings"])))
@@ -219,6 +222,7 @@ def run_grid(
     max_concurrent: int | None = None,
     num_cpus: int | None = None,
     verbose: int = 1,
+    num_threads: int = DEFAULT_NUM_THREADS,
 ) -> GridReport:
     """
     Train the runs of one grid on Ray Tune, going on from what an earlier call left.
@@ -229,9 +233,10 @@ def run_grid(
     :param settings: evaluation and checkpoint settings
     :param missing: methods that could not run, recorded with the grid
     :param address: a Ray cluster to join (``"auto"`` or ``HOST:PORT``); ``None`` starts a local instance
-    :param max_concurrent: at most this many runs at once (default: as many as there are CPUs)
+    :param max_concurrent: at most this many runs at once (default: as many as the CPUs hold, ``num_threads`` each)
     :param num_cpus: CPUs of the local instance (default: all of the machine)
     :param verbose: Tune's verbosity (1: the progress table)
+    :param num_threads: torch threads of every run; each run also holds that many of Ray's CPUs
     :return: what finished, failed, was skipped or left unfinished
     :raises GridError: for a grid that cannot run as asked, before anything trains
     """
@@ -240,6 +245,8 @@ def run_grid(
         raise GridError(f"runs must all belong to grid {grid.name!r}")
     if max_concurrent is not None and max_concurrent < 1:
         raise GridError(f"--max-concurrent must be at least 1, got {max_concurrent}")
+    if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 1:
+        raise GridError(f"--num-threads of a grid's runs must be a positive integer, got {num_threads!r}")
     out = out.resolve()
     if address is not None:
         check_address(address)
@@ -256,7 +263,7 @@ def run_grid(
         )
         if todo:
             _start_ray(address, num_cpus, verbose)
-            _fit(grid.name, todo, out, settings, max_concurrent, verbose)
+            _fit(grid.name, todo, out, settings, max_concurrent, verbose, num_threads)
         return _report(runs, out, settings, skipped, dict(missing or {}))
 
 
@@ -275,12 +282,19 @@ def _start_ray(address: str | None, num_cpus: int | None, verbose: int) -> None:
 
 
 def _fit(
-    name: str, runs: list[RunSpec], out: Path, settings: RunSettings, max_concurrent: int | None, verbose: int
+    name: str,
+    runs: list[RunSpec],
+    out: Path,
+    settings: RunSettings,
+    max_concurrent: int | None,
+    verbose: int,
+    num_threads: int = DEFAULT_NUM_THREADS,
 ) -> None:
     param_space = {
         "spec": tune.grid_search([{**run.to_dict(), "run_id": run.run_id} for run in runs]),
         "settings": dataclasses.asdict(settings),
         "out": str(out),
+        "num_threads": num_threads,
     }
     reporter = tune.CLIReporter(
         metric_columns={"env_steps": "env steps", "eval_return": "eval return"},
@@ -289,7 +303,7 @@ def _fit(
         max_report_frequency=30,
     )
     tuner = tune.Tuner(
-        tune.with_resources(GridTrainable, {"cpu": 1}),
+        tune.with_resources(GridTrainable, {"cpu": num_threads}),
         param_space=param_space,
         tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, reuse_actors=False),
         run_config=tune.RunConfig(
