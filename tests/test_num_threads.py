@@ -17,6 +17,7 @@ import torch as th
 import sb3_scic.baselines.train
 import sb3_scic.enjoy
 import sb3_scic.experiments.__main__ as experiments_cli
+import sb3_scic.quickstart
 import sb3_scic.record_video
 import sb3_scic.train
 from sb3_scic.common.threads import num_threads_option, torch_threads
@@ -74,12 +75,18 @@ def _baselines(monkeypatch: pytest.MonkeyPatch, seen: dict[str, Any], flags: lis
     sb3_scic.baselines.train.main(["--env", "sb3_scic/Line3-v0", "-f", str(tmp_path), "--verbose", "0", *flags])
 
 
+def _quickstart(monkeypatch: pytest.MonkeyPatch, seen: dict[str, Any], flags: list[str], tmp_path: Path) -> None:
+    monkeypatch.setattr(sb3_scic.quickstart, "summarize_run", _recorder(seen))
+    sb3_scic.quickstart.main(["--algo", "maddpg", "--env", "sb3_scic/Line3-v0", "-f", str(tmp_path), *flags])
+
+
 ENTRY_POINTS = {
     "sb3_scic.train": _zoo_train,
     "sb3_scic.enjoy": _zoo_enjoy,
     "sb3_scic.record_video": _zoo_record_video,
     "sb3_scic.experiments": _experiments,
     "sb3_scic.baselines.train": _baselines,
+    "sb3_scic.quickstart": _quickstart,
 }
 
 
