@@ -37,7 +37,13 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 
 def local_fit(
-    name: str, runs: list[RunSpec], out: Path, settings: RunSettings, max_concurrent: int | None, verbose: int
+    name: str,
+    runs: list[RunSpec],
+    out: Path,
+    settings: RunSettings,
+    max_concurrent: int | None,
+    verbose: int,
+    num_threads: int = 1,
 ) -> None:
     """What a Tune trial does, in this process and one run after the other."""
     for spec in runs:

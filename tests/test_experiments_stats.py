@@ -118,10 +118,10 @@ def test_figure_has_one_panel_per_task(quick_grid: tuple[Path, dict]) -> None:
         labels = [text.get_text() for text in ax.get_legend().get_texts()]
         assert [label.split(" (")[0] for label in labels] == ["MADDPG", "SCIC-MADDPG"]
         assert len(ax.collections) == 2  # one interval band per method
-    # Navigation3's MADDPG curve holds the unfinished seed too, so it is cut to the evaluations all six have.
+    # Navigation3's MADDPG curve is that of its five finished seeds: the unfinished sixth would cut it short.
     nav = bands["sb3_scic/Navigation3-v0"]["MADDPG"]
-    assert nav.n_runs == 6 and list(nav.timesteps) == [0, 100]
-    assert "missing (not run): SI, PMIC" in figure.get_suptitle()
+    assert nav.n_runs == 5 and list(nav.timesteps) == [0, 100, 200, 300]
+    assert "missing (not run): SI, PMIC" in figure.get_suptitle().replace("\n", " ")
 
 
 def test_write_report_files(quick_grid: tuple[Path, dict]) -> None:
