@@ -11,16 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-EVALUATION_COLUMNS = ("timesteps", "mean_return", "std_return", "train_mean_return", "wall_time_s")
-BONUS_COLUMNS = (
-    "timesteps",
-    "updates",
-    "bonus_per_step",
-    "extrinsic_per_step",
-    "bonus_to_extrinsic",
-    "ci_inside_view",
-    "ci_outside_view",
-)
+from sb3_scic.experiments.run import EVALUATION_FIELDS as EVALUATION_COLUMNS
+from sb3_scic.scic.bonus_accounting import BONUS_FIELDS as BONUS_COLUMNS
 
 
 def _csv(path: Path, columns: Sequence[str], rows: list[dict[str, float]]) -> None:
