@@ -57,7 +57,7 @@ NOT_PATHS = frozenset({"scic", "train"})
 #: Other projects' files, cited as ``owner/repository/path`` (PMIC's release, openai/maddpg).
 EXTERNAL = frozenset({"yeshenpy", "openai"})
 #: Result folders of a study that is still running (scripts/study.sh); their figures are committed when it ends.
-PENDING = ("benchmarks/results/influence_grid/figures/", "benchmarks/results/quick_grid/figures/")
+PENDING = ("benchmarks/results/influence_grid/figures/",)
 #: Packages of this project, whose command-line flags are checked (other modules only need to import).
 OWN_PACKAGES = frozenset({"sb3_scic", "benchmarks"})
 
