@@ -22,10 +22,10 @@ worse than the recorded one means the action input carries nothing they can use 
 Targets: noise / recorded <= 0.2, Line3 / PredatorPrey3 <= 0.2, inside > outside.
 
 Example (the committed results: ``current`` is the default estimator, scored without a clip at zero;
-``fixed_action_decay`` and ``fixed_action_decay_30`` the same with one fixed action decay for every pair (3,
-the earlier default, and 30) instead of the held-out validation of each pair's decay;
-``action_weight_decay_3`` the fixed decay 3 with per-state estimates clipped at 0; ``baseline`` the code
-before the forward models' action-input weight decay)::
+``fixed_action_decay`` and ``fixed_action_decay_30`` the same with one fixed action decay for every pair (3
+and 30) instead of the held-out validation of each pair's decay;
+``action_weight_decay_3`` the fixed decay 3 with per-state estimates clipped at 0; ``baseline`` the
+estimator without the forward models' action-input weight decay)::
 
     python -m benchmarks.spurious_influence --steps 2000 --label current
     python -m benchmarks.spurious_influence --steps 2000 --label fixed_action_decay \

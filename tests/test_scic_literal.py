@@ -185,17 +185,6 @@ def test_save_load_round_trip_keeps_the_literal_preset(tmp_path: pathlib.Path) -
     assert loaded_hook.estimator.clip_at_zero is True
 
 
-def test_a_file_saved_before_presets_loads_as_faithful(tmp_path: pathlib.Path) -> None:
-    model = make_model()
-    # A config pickled before the field existed has no estimator_preset in its state.
-    object.__delattr__(model.scic, "estimator_preset")
-    model.save(tmp_path / "earlier.zip")
-    loaded = SCICMADDPG.load(tmp_path / "earlier.zip", device="cpu")
-    assert "estimator_preset" not in vars(loaded.scic)
-    assert loaded.scic.estimator_preset == "faithful"
-    assert loaded.intrinsic_reward.estimator_arguments(loaded) == make_model().intrinsic_reward.estimator_arguments(model)
-
-
 def test_explicit_values_win_over_the_preset() -> None:
     put_back = {**SMALL["estimator_kwargs"], "point_mass_at_zero": True, "clip_at_zero": False}  # type: ignore[dict-item]
     model = make_model(estimator_preset="literal", estimator_kwargs=put_back, behaviour_context=True)

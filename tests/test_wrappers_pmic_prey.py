@@ -129,14 +129,14 @@ def test_force_is_applied_raw_not_scaled_by_accel(action_mode: str) -> None:
     np.testing.assert_allclose(prey.state.p_vel, [-0.06, 0.03])
 
 
-def test_greedy_chasers_catch_the_pmic_prey_often_and_the_old_prey_rarely() -> None:
+def test_greedy_chasers_catch_the_pmic_prey_often_and_the_escape_prey_rarely() -> None:
     pmic, escape = chase("pmic", episodes=20), chase("escape", episodes=20)
     pmic_rate, pmic_force = pmic["touched_share"], pmic["prey_force_max"]
     escape_rate, escape_force = escape["touched_share"], escape["prey_force_max"]
     assert pmic_rate >= 0.30
     assert escape_rate <= pmic_rate / 4
     assert pmic_force <= 1.0
-    assert escape_force == pytest.approx(4.0)  # the old prey's unit force times accel 4
+    assert escape_force == pytest.approx(4.0)  # the escape prey's unit force times accel 4
 
 
 def test_default_prey_and_factory() -> None:

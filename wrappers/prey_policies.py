@@ -104,8 +104,8 @@ class PMICPreyPolicy(ScriptedForcePolicy):
 
 class EscapePreyPolicy(WorldPolicy):
     """
-    This project's earlier prey (``prey_policy="escape"``), kept for comparison; unlike PMIC's prey it pushes
-    at full force, scaled by the prey's ``accel`` like a policy agent's action, so it runs at top speed.
+    A faster prey than PMIC's (``prey_policy="escape"``), for comparison: unlike PMIC's prey it pushes at
+    full force, scaled by the prey's ``accel`` like a policy agent's action, so it runs at top speed.
 
     Sample target points around the prey, keep the reachable ones, and push at full force toward the one
     farthest from the predators.

@@ -107,7 +107,7 @@ def predator_prey_learners(
     :param prey_policy: ``"pmic"`` (PMIC's scripted prey, the paper's setting: a raw force of norm <= 1 toward
         the unblocked point of the unit disc farthest, summed, from the predators; see
         :class:`~sb3_scic.wrappers.prey_policies.PMICPreyPolicy`), ``"pmic_min"`` (PMIC's ``"min"`` score),
-        ``"escape"`` (this project's earlier prey: full force toward the reachable point farthest from the
+        ``"escape"`` (a faster prey: full force toward the reachable point farthest from the
         predators, scaled by the prey's accel), ``"random"``, or a
         :class:`~sb3_scic.wrappers.fixed_policies.WorldPolicy`
     :param max_cycles: episode length
