@@ -31,6 +31,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import EngFormatter
 
 from sb3_scic.experiments.stats import (
     Band,
@@ -164,11 +165,15 @@ def learning_curve_figure(
         ax = axes[return_rows + bonus_rows.index(index // columns), index % columns]
         used.append(ax)
         _draw_bonus(ax, task, curves, groups, colours)
+        # The same steps as the return panel above it, so that a ratio lines up with the return it came with.
+        ax.set_xlim(axes[index // columns, index % columns].get_xlim())
     for ax in axes.flat:
         if not any(ax is kept for kept in used):
             ax.remove()
-    # One line each, so that the title fits above a figure of one or two panels.
-    lines = [title, "returns: mean over seeds,", "95% stratified-bootstrap interval"]
+        else:
+            # 350k rather than 350000: full step counts run into each other on a 4-inch panel.
+            ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+    lines = [title, "returns: mean over seeds, 95% stratified-bootstrap interval"]
     if bonus:
         lines.append("bonus: mean over seeds")
     if missing:
