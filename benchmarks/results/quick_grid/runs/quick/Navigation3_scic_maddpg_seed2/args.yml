@@ -1,0 +1,30 @@
+!!python/object/apply:collections.OrderedDict
+- - - alpha
+    - null
+  - - checkpoint_freq
+    - 25000
+  - - eval_episodes
+    - null
+  - - eval_freq
+    - 5000
+  - - eval_seed
+    - 1000000
+  - - grid
+    - quick
+  - - hyperparams
+    - {}
+  - - keep_replay_buffer
+    - false
+  - - method
+    - scic_maddpg
+  - - method_hyperparams
+    - {}
+  - - overrides
+    - amortized_lead_updates: 100
+      bonus_warmup_updates: 300
+  - - seed
+    - 2
+  - - task
+    - sb3_scic/Navigation3-v0
+  - - timesteps
+    - 50000

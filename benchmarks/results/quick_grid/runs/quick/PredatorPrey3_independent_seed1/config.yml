@@ -1,0 +1,36 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 1024
+  - - buffer_size
+    - 150000
+  - - env_kwargs
+    - max_cycles: 25
+  - - exploration_std
+    - 0.1
+  - - gamma
+    - 0.95
+  - - gradient_steps
+    - 3
+  - - learning_rate
+    - 0.001
+  - - learning_starts
+    - 76800
+  - - n_agents
+    - 3
+  - - n_envs
+    - 1
+  - - n_timesteps
+    - 50000
+  - - policy_delay
+    - 2
+  - - policy_kwargs
+    - net_arch:
+      - 64
+      - 64
+  - - source
+    - /work/sb3-scic-study-5eb225383e89/zoo_configs/maddpg.yml
+  - - tau
+    - 0.01
+  - - train_freq
+    - - 25
+      - step
