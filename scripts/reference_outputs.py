@@ -13,6 +13,10 @@ on ``sb3_scic/PredatorPrey3-v0`` with one CPU thread and a fixed seed. Each run 
 The settings make each bonus active and scored during training (short warm-ups), and the two SCIC runs score
 through the amortised network and through the exact Monte-Carlo path. Floats are stored as ``repr`` strings,
 so equality is exact. Bit-identity only holds on one torch build, so the file records ``torch.__version__``.
+It also holds only for one set of vectorised ATen kernels: under AVX-512 some reductions add in another order
+than under AVX2 (the amortised network's parameters then differ in the last bits). The script therefore sets
+``ATEN_CPU_CAPABILITY=avx2`` before it imports torch, so that every x86-64 machine with AVX2 computes the same
+outputs, and records the capability torch used; a machine that cannot use it is reported, not compared.
 
 The runs reach the code only through ``import sb3_scic`` (the registered env ids), the algorithm table
 ``sb3_scic.algorithms.ALGORITHMS``, the contract ``model.intrinsic_reward`` and the independent-learner baseline
@@ -22,6 +26,10 @@ Usage::
 
     python scripts/reference_outputs.py --write   # (re)write tests/data/reference_outputs.json
     python scripts/reference_outputs.py --check   # recompute, compare, exit 1 naming each differing entry
+    python scripts/reference_outputs.py --check --runs maddpg scic_maddpg   # some of the runs
+
+``--check`` exits 3 when this machine cannot reproduce the recorded outputs (another torch build, or a CPU
+without the recorded kernels).
 """
 
 from __future__ import annotations
@@ -29,12 +37,17 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
+#: The vectorised kernels the outputs are computed with; read by torch when it is imported, so set first. A
+#: value the user set wins (and is recorded, so that --check reports the mismatch).
+os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")
+
+import gymnasium as gym  # after the kernel choice above
 import numpy as np
 import torch as th
 
@@ -42,6 +55,8 @@ import sb3_scic  # noqa: F401 (registers the env ids)
 from sb3_scic.algorithms import ALGORITHMS
 
 REFERENCE_FILE = Path(__file__).resolve().parent.parent / "tests" / "data" / "reference_outputs.json"
+#: ``--check``'s exit status when this machine cannot reproduce the recorded outputs.
+NOT_COMPARABLE = 3
 ENV_ID = "sb3_scic/PredatorPrey3-v0"
 SEED = 7
 # Env steps of every run: 100 random steps, then one gradient step per 25-step episode, 12 in all.
@@ -261,19 +276,42 @@ def compute_run(name: str) -> dict[str, Any]:
         th.set_num_threads(threads)
 
 
-def compute_all(progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """
-    Every reference run's outputs and the torch version they hold for.
+def build() -> dict[str, str]:
+    """The torch build and the ATen kernels this process computes with, as the reference file records them."""
+    return {"torch_version": th.__version__, "cpu_capability": th.backends.cpu.get_cpu_capability()}
 
+
+def compute_all(names: Sequence[str] | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """
+    Reference runs' outputs and the build they hold for.
+
+    :param names: the runs (default: every one of :func:`run_names`)
     :param progress: called with each run's name before it is computed
     :return: the content of the reference file
     """
     runs = {}
-    for name in run_names():
+    for name in run_names() if names is None else names:
         if progress is not None:
             progress(name)
         runs[name] = compute_run(name)
-    return {"torch_version": th.__version__, "numpy_version": np.__version__, "runs": runs}
+    return {**build(), "numpy_version": np.__version__, "runs": runs}
+
+
+def not_comparable(recorded: dict[str, Any]) -> str | None:
+    """
+    Why this process cannot reproduce the recorded outputs bit for bit, if it cannot.
+
+    :param recorded: the reference file's content
+    :return: the reason, or ``None`` when the build and the kernels are the recorded ones
+    """
+    here = build()
+    for key, what in (("torch_version", "torch"), ("cpu_capability", "ATen CPU capability")):
+        if recorded.get(key) != here[key]:
+            return (
+                f"the outputs were recorded with {what} {recorded.get(key)}, this is {what} {here[key]}: "
+                "bit-identity only holds on the same build and kernels; rerun --write here to compare against"
+            )
+    return None
 
 
 def flatten(value: Any, prefix: str = "") -> dict[str, Any]:
@@ -339,22 +377,23 @@ def main(argv: list[str] | None = None) -> int:
     mode.add_argument("--write", action="store_true", help=f"(re)write {REFERENCE_FILE}")
     mode.add_argument("--check", action="store_true", help="recompute and compare with the recorded outputs")
     parser.add_argument("--file", type=Path, default=REFERENCE_FILE, help="the reference file")
+    parser.add_argument("--runs", nargs="+", choices=run_names(), help="check only these runs (default: all)")
     args = parser.parse_args(argv)
+    if args.write and args.runs:
+        parser.error("--runs applies to --check only: --write records every run")
     if args.check:
         recorded = read_reference(args.file)
-        if recorded["torch_version"] != th.__version__:
-            print(
-                f"the outputs were recorded with torch {recorded['torch_version']}, this is torch {th.__version__}: "
-                "bit-identity only holds on the same build; rerun --write on the build to compare against",
-                file=sys.stderr,
-            )
-            return 1
-    content = compute_all(progress=lambda name: print(f"running {name}", file=sys.stderr))
+        reason = not_comparable(recorded)
+        if reason is not None:
+            print(reason, file=sys.stderr)
+            return NOT_COMPARABLE
+    content = compute_all(args.runs, progress=lambda name: print(f"running {name}", file=sys.stderr))
     if args.write:
         write_reference(content, args.file)
         print(f"wrote {args.file}")
         return 0
-    lines = differences(recorded["runs"], content["runs"])
+    expected = {name: run for name, run in recorded["runs"].items() if args.runs is None or name in args.runs}
+    lines = differences(expected, content["runs"])
     for line in lines:
         print(f"DIFFERS {line}")
     if lines:
