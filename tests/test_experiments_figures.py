@@ -138,7 +138,7 @@ def test_single_seed_cell_and_warning(grid: Path, capsys: pytest.CaptureFixture[
     assert saved[PP3, "SI"]["final_return_iqm"] == {"point": 7.0, "lower": None, "upper": None, "note": "1 seed: no interval"}
     assert "warning: mine: PredatorPrey3 / SI has 1 finished seed" in capsys.readouterr().err
     assert markdown["PredatorPrey3", "PMIC"][3] == "missing: not in this checkout"
-    assert markdown["Navigation3", SCIC][2:4] == ["0/0", "no finished runs"]
+    assert ("Navigation3", SCIC) not in markdown  # no SCIC run is planned there: no row, rather than "0/0"
 
 
 def test_scale_training_mean_and_bonus_columns(grid: Path) -> None:

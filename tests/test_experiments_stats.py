@@ -91,6 +91,24 @@ def test_table_values_and_rows(quick_grid: tuple[Path, dict]) -> None:
         assert rows["SI"]["missing"] == "not there" and rows["SI"]["finished"] == 0
 
 
+def test_a_group_planned_on_one_task_only_has_no_row_on_the_others(tmp_path: Path) -> None:
+    grid_dir = tmp_path / "runs" / "arms"
+    pp3, nav3 = QUICK_TASKS
+    runs = [
+        write_run(grid_dir, task=task, group=LABELS[method], method=method, seed=0, steps=STEPS, returns=[0.0, 1, 2, 3])
+        for task, method in ((pp3, "maddpg"), (pp3, "scic_maddpg"), (nav3, "maddpg"))
+    ]
+    # A planned run that has not started yet keeps its row.
+    runs.append({**runs[0], "task": nav3, "group": "SI", "method": "si_maddpg", "run_id": "Navigation3_si_maddpg_seed0"})
+    definition = {"name": "arms", "groups": ["MADDPG", "SCIC-MADDPG", "SI"], "reference": "MADDPG", "tasks": list(QUICK_TASKS)}
+    write_grid_json(grid_dir, runs, definition, {})
+    curves = load_curves(grid_dir)
+    table = final_table(curves, load_grid_info(grid_dir, curves), reps=REPS)
+    assert [(r["task"], r["group"], r["total"]) for r in table["rows"]] == [
+        (pp3, "MADDPG", 1), (pp3, "SCIC-MADDPG", 1), (nav3, "MADDPG", 1), (nav3, "SI", 1),
+    ]
+
+
 def test_curve_band_matches_hand_bootstrap() -> None:
     rng = np.random.default_rng(5)
     scores = rng.normal(size=(6, 4))

@@ -455,7 +455,8 @@ def final_table(curves: list[RunCurve], info: GridInfo, reps: int = 2000, seed: 
     """
     The table of final results of a grid, as plain JSON values (what ``<grid>_table.json`` holds).
 
-    One row per task and group: finished and planned runs, the IQM of the final greedy returns with its 95 %
+    One row per task and group that has runs on the task, planned or found, or whose method could not run
+    (a grid whose arms give a group to some tasks only has no row for it on the others): finished and planned runs, the IQM of the final greedy returns with its 95 %
     interval, the mean final training-mean return, the mean bonus / extrinsic ratio over the last 10 % of training
     (groups with a bonus log) and P(group > reference) with its 95 % interval. Only runs that did all their env
     steps count in the final statistics; an estimate from a single seed has no interval (its ``note`` says so).
@@ -477,6 +478,8 @@ def final_table(curves: list[RunCurve], info: GridInfo, reps: int = 2000, seed: 
         for group in info.groups:
             runs = finished[task, group]
             found = {run.run_id for run in curves if run.task == task and run.group == group}
+            if not found and not info.planned.get((task, group)) and group not in info.missing:
+                continue
             has_bonus = any(run.bonus is not None for run in curves if run.task == task and run.group == group)
             reference = info.reference
             better = (
