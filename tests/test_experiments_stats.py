@@ -12,7 +12,15 @@ from rliable import library as rly
 from rliable import metrics
 
 from sb3_scic.experiments.figures import bands_by_task, learning_curve_figure, write_report
-from sb3_scic.experiments.stats import curve_band, final_table, improvement_interval, iqm_interval, load_curves, load_grid_info
+from sb3_scic.experiments.stats import (
+    bonus_curves,
+    curve_band,
+    final_table,
+    improvement_interval,
+    iqm_interval,
+    load_curves,
+    load_grid_info,
+)
 
 STEPS = [0, 100, 200, 300]
 REPS = 500
@@ -107,6 +115,23 @@ def test_a_group_planned_on_one_task_only_has_no_row_on_the_others(tmp_path: Pat
     assert [(r["task"], r["group"], r["total"]) for r in table["rows"]] == [
         (pp3, "MADDPG", 1), (pp3, "SCIC-MADDPG", 1), (nav3, "MADDPG", 1), (nav3, "SI", 1),
     ]
+
+
+def test_bonus_curve_of_finished_runs_once_a_group_has_some(tmp_path: Path) -> None:
+    grid_dir = tmp_path / "runs" / "bonus"
+    common = {"task": QUICK_TASKS[0], "group": "SCIC-MADDPG", "method": "scic_maddpg", "returns": [0.0, 1, 2, 3]}
+    write_run(grid_dir, **common, seed=0, steps=STEPS, bonus=[np.nan, 0.2, 0.4, 0.6])
+    write_run(grid_dir, **{**common, "returns": [0.0, 1]}, seed=1, steps=STEPS[:2], bonus=[np.nan, 0.8],
+              finished=False, total_timesteps=STEPS[-1])
+    curve = bonus_curves(load_curves(grid_dir))[QUICK_TASKS[0]]["SCIC-MADDPG"]
+    # The unfinished seed would cut the curve at step 100 and move its mean there.
+    assert curve.n_runs == 1 and list(curve.timesteps) == STEPS
+    np.testing.assert_array_equal(curve.mean, [np.nan, 0.2, 0.4, 0.6])
+    # With no finished run, the unfinished ones are drawn as far as they all got.
+    only_unfinished = [run for run in load_curves(grid_dir) if not run.finished]
+    curve = bonus_curves(only_unfinished)[QUICK_TASKS[0]]["SCIC-MADDPG"]
+    assert curve.n_runs == 1 and list(curve.timesteps) == STEPS[:2]
+    np.testing.assert_array_equal(curve.mean, [np.nan, 0.8])
 
 
 def test_curve_band_matches_hand_bootstrap() -> None:
