@@ -14,8 +14,7 @@ The parsers are read by running each module as ``python -m MODULE [SUBCOMMAND] -
 command line to rl_zoo3 is read through rl_zoo3's own parser, and a sub-command through its sub-parser).
 
 Paths that are not this repository's files are named in small explicit lists below: the output folders the
-examples let the user choose, the logger's key namespaces, other projects' files cited as sources, and the
-result folders of a study whose files are still being produced.
+examples let the user choose, the logger's key namespaces and other projects' files cited as sources.
 """
 
 from __future__ import annotations
@@ -56,8 +55,6 @@ OUTPUT_FOLDERS = frozenset({"experiments", "logs", "logs-ablation", "tb"})
 NOT_PATHS = frozenset({"scic", "train"})
 #: Other projects' files, cited as ``owner/repository/path`` (PMIC's release, openai/maddpg).
 EXTERNAL = frozenset({"yeshenpy", "openai"})
-#: Result folders of a study that is still running (scripts/study.sh); their figures are committed when it ends.
-PENDING = ("benchmarks/results/influence_grid/figures/",)
 #: Packages of this project, whose command-line flags are checked (other modules only need to import).
 OWN_PACKAGES = frozenset({"sb3_scic", "benchmarks"})
 
@@ -208,7 +205,7 @@ def missing_paths(text: str, document: Path) -> list[str]:
         first = token.split("/")[0]
         if first in OUTPUT_FOLDERS | NOT_PATHS | EXTERNAL:
             continue
-        if not _exists(token, ROOT) and not token.startswith(PENDING):
+        if not _exists(token, ROOT):
             problems.append(f"{token} (quoted) does not exist")
     for link in content.links:
         target = link.split("#")[0]
