@@ -42,6 +42,7 @@ from sb3_scic.experiments.stats import (
     final_table,
     load_curves,
     load_grid_info,
+    runs_to_draw,
     score_matrix,
 )
 
@@ -89,9 +90,7 @@ def bands_by_task(
     bands: dict[str, dict[str, Band]] = {}
     for task in sorted({run.task for run in curves}):
         for group in sorted({run.group for run in curves if run.task == task}):
-            runs = [run for run in curves if run.task == task and run.group == group]
-            # A group's curve is that of its finished runs once it has some: an unfinished run would cut it short.
-            runs = [run for run in runs if run.finished] or runs
+            runs = runs_to_draw([run for run in curves if run.task == task and run.group == group])
             steps, scores = score_matrix(runs, field)
             defined = np.isfinite(scores).all(axis=0)
             if defined.any():

@@ -381,21 +381,31 @@ def improvement_interval(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: i
     return float(point[0]), float(interval[0, 0]), float(interval[1, 0])
 
 
+def runs_to_draw(runs: list[RunCurve]) -> list[RunCurve]:
+    """
+    The runs a group's curve is drawn from: its finished runs once it has some, else all of them.
+
+    An unfinished run would cut a curve short at the steps it has reached.
+
+    :param runs: the runs of one task and group
+    :return: those to draw
+    """
+    return [run for run in runs if run.finished] or runs
+
+
 def bonus_curves(curves: list[RunCurve]) -> dict[str, dict[str, BonusCurve]]:
     """
     The mean bonus / extrinsic ratio over training of every task and group whose runs wrote ``bonus.csv``.
 
-    As for the return bands, a group's curve is that of its finished runs once it has some: an unfinished run
-    would cut it short at the steps it has reached.
+    As for the return bands, a group's curve is drawn from :func:`runs_to_draw`.
 
     :param curves: runs of one grid
     :return: ``{task: {group: curve}}``, only tasks with at least one run with a bonus log
     """
     result: dict[str, dict[str, BonusCurve]] = {}
     for task, group in dict.fromkeys((run.task, run.group) for run in curves if run.bonus is not None):
-        runs = [run for run in curves if run.task == task and run.group == group and run.bonus is not None]
-        runs = [run for run in runs if run.finished] or runs
-        logs = [run.bonus for run in runs if run.bonus is not None]
+        runs = runs_to_draw([run for run in curves if run.task == task and run.group == group and run.bonus is not None])
+        logs = [run.bonus for run in runs if run.bonus is not None]  # (all of them: the filter narrows the type)
         length = min(len(log.timesteps) for log in logs)
         steps = logs[0].timesteps[:length]
         if any(not np.array_equal(log.timesteps[:length], steps) for log in logs):
@@ -464,8 +474,8 @@ def final_table(curves: list[RunCurve], info: GridInfo, reps: int = 2000, seed: 
     (a grid whose arms give a group to some tasks only has no row for it on the others): finished and planned
     runs, the IQM of the final greedy returns with its 95 % interval, the mean final training-mean return, the
     mean bonus / extrinsic ratio over the last 10 % of training (groups with a bonus log) and P(group >
-    reference) with its 95 % interval. Only runs that did all their env
-    steps count in the final statistics; an estimate from a single seed has no interval (its ``note`` says so).
+    reference) with its 95 % interval. Only runs that did all their env steps count in the final statistics; an
+    estimate from a single seed has no interval (its ``note`` says so).
 
     :param curves: runs of the grid (:func:`load_curves`)
     :param info: the grid (:func:`load_grid_info`)
