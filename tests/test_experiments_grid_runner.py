@@ -94,6 +94,29 @@ def test_finished_grid_extends_to_more_steps_and_seeds(tmp_path: Path, in_proces
     assert (tmp_path / "runs" / "two" / "Navigation3_maddpg_seed0" / "final_model.zip").stat().st_mtime_ns == before
 
 
+def test_unfinished_runs_go_shortest_first_then_seed_by_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    grid = custom_grid("order", [TASK], ["maddpg", "pmic_maddpg"], seeds=2, timesteps=400)
+    runs = expand(grid, eval_episodes=2)
+    # expand lists each method's seeds together; one run is made shorter than the others.
+    assert [run.run_id for run in runs] == [
+        "Navigation3_maddpg_seed0",
+        "Navigation3_maddpg_seed1",
+        "Navigation3_pmic_maddpg_seed0",
+        "Navigation3_pmic_maddpg_seed1",
+    ]
+    runs[3] = dataclasses.replace(runs[3], timesteps=200)
+    handed: list[str] = []
+    monkeypatch.setattr(tune_runner, "_start_ray", lambda *args: None)
+    monkeypatch.setattr(tune_runner, "_fit", lambda name, todo, *args, **kwargs: handed.extend(r.run_id for r in todo))
+    run_grid(grid, runs, tmp_path, SETTINGS)
+    assert handed == [
+        "Navigation3_pmic_maddpg_seed1",  # the shortest
+        "Navigation3_maddpg_seed0",
+        "Navigation3_pmic_maddpg_seed0",
+        "Navigation3_maddpg_seed1",
+    ]
+
+
 def test_finished_runs_are_skipped_without_tunes_folder(tmp_path: Path, in_process: list[list[str]]) -> None:
     grid = custom_grid("one", [TASK], ["maddpg"], seeds=1, timesteps=200)
     run_grid(grid, expand(grid, eval_episodes=2), tmp_path, SETTINGS)

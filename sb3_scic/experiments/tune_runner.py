@@ -257,10 +257,11 @@ def run_grid(
         record = _grid_record(grid, runs, settings, dict(missing or {}))
         atomic_write(record_path, lambda tmp: tmp.write_text(json.dumps(record, indent=2)))
         skipped = sorted(run_id for run_id, state in states.items() if state == "finished")
-        # Shortest runs first: a machine that stops early then keeps the most finished runs.
+        # Shortest runs first, so a machine that stops early keeps the most finished runs; among equally long
+        # ones lower seeds first, so that the early finished runs give every arm the same seeds to compare.
         todo = sorted(
             (run for run in runs if states[run.run_id] != "finished"),
-            key=lambda run: float("inf") if run.timesteps is None else run.timesteps,
+            key=lambda run: (float("inf") if run.timesteps is None else run.timesteps, run.seed),
         )
         if todo:
             _start_ray(address, num_cpus, verbose)
