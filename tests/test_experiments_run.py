@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +52,23 @@ def test_interrupted_run_resumes_to_the_same_end(tmp_path: Path) -> None:
     assert [row["timesteps"] for row in read_csv(tmp_path / "resumed" / "evaluations.csv")] == expected_steps
     assert (tmp_path / "resumed" / "final_model.zip").is_file()
     assert any((tmp_path / "resumed" / "tensorboard").rglob("events.out.tfevents*"))
+
+
+def test_grid_run_trains_what_the_zoo_trains(tmp_path: Path) -> None:
+    # Same config, seed and overrides through `python -m sb3_scic.train`: the same training episodes, so the
+    # grid's greedy evaluations (every 100 steps here) leave the training run as it is.
+    train(ExperimentRun(SPEC, tmp_path / "grid", SETTINGS))
+    overrides = [f"{key}:{value}" for key, value in SMALL.items()]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    command = [sys.executable, "-m", "sb3_scic.train", "--algo", "maddpg", "--env", SPEC.task, "-n", "400"]
+    command += ["--seed", str(SPEC.seed), "--eval-freq", "-1", "-f", str(tmp_path / "zoo"), "--hyperparams", *overrides]
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    (monitor,) = (tmp_path / "zoo").rglob("*monitor.csv")
+    zoo_returns = [float(line.split(",")[0]) for line in monitor.read_text().splitlines()[2:]]
+    grid_returns = [row["return"] for row in read_csv(tmp_path / "grid" / "episodes.csv")]
+    assert len(grid_returns) == 16
+    assert grid_returns == zoo_returns
 
 
 def test_resolved_config_is_the_zoo_config(tmp_path: Path) -> None:
