@@ -1,15 +1,18 @@
-"""The committed grid tables are what ``experiments plot`` computes from the committed CSVs."""
+"""The committed grid tables and the influence account are what their commands compute from the committed CSVs."""
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 import pytest
 
+from benchmarks.influence_grid_account import account
 from sb3_scic.experiments.stats import grid_table
 
-RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
 TABLES = sorted(RESULTS.glob("*_grid/figures/*_table.json"))
 
 
@@ -25,3 +28,16 @@ def test_committed_table_is_recomputed_from_the_committed_csvs(table: Path) -> N
 def test_tables_are_committed() -> None:
     # The study's grids have their tables next to their runs: a rename or a missing plot would skip the check above.
     assert {path.parent.parent.name for path in TABLES} >= {"quick_grid"}
+
+
+def test_committed_influence_account_is_recomputed_from_the_committed_csvs() -> None:
+    # The per-run figures the influence grid's account in benchmarks/README.md quotes.
+    committed = json.loads((RESULTS / "influence_grid" / "account.json").read_text())
+    config = dict(committed["config"])
+    if config["bonus_share"] is not None:
+        config["bonus_share"] = ROOT / config["bonus_share"]
+    recomputed = account(ROOT / committed["grid_dir"], argparse.Namespace(**config))
+    assert json.loads(json.dumps(recomputed)) == committed
+    # The account covers every run folder of the grid that has started.
+    started = {path.parent.name for path in (ROOT / committed["grid_dir"]).glob("*/run.json")}
+    assert set(committed["runs"]) == started

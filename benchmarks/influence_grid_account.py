@@ -1,0 +1,222 @@
+"""The figures of the influence grid's account (benchmarks/README.md, "Influence grid") from its committed CSVs.
+
+The grid's table (``python -m sb3_scic.experiments plot``) gives the final returns over seeds. The account also
+quotes, per run, what the bonus measured and how a SCIC run's curve compares with the MADDPG run of the same
+seed; this script computes those from the run folders alone and writes them as JSON:
+
+- per run: final greedy and training-mean returns, the env steps reached, and for SCIC runs the CI summed over
+  the other agents (``bonus_per_step`` / alpha) when the bonus starts and over the last 10 % of the steps
+  reached, the bonus / extrinsic ratio at chosen steps and over that last 10 %, and (tasks with a view radius)
+  the median CI of pairs inside and outside the view from ``--view-from`` steps on, with the percentiles of
+  their ratio;
+- per SCIC run against the reference run of its seed: the mean and largest difference of the greedy curves
+  over their common evaluation points, and the share of differences from ``--compare-from`` steps on within one
+  and two standard errors of a difference of two means (each point's ``std_return`` over sqrt(episodes));
+- the reference runs' training-mean return at ``--train-mean-at`` steps;
+- with ``--bonus-share``: the same window statistics for a ``benchmarks.bonus_share`` CSV and for the grid's
+  run of that task, seed and alpha, over ``--window``.
+
+Example (the committed result)::
+
+    python -m benchmarks.influence_grid_account --bonus-share benchmarks/results/bonus_share/PredatorPrey3_alpha0.01_seed0.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from sb3_scic.common.atomic_files import atomic_write_text
+from sb3_scic.experiments.run import read_csv
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+GRID_DIR = ROOT / "benchmarks" / "results" / "influence_grid" / "runs" / "influence"
+#: The options the figures depend on, recorded in the JSON so that it can be recomputed.
+CONFIG_KEYS = ("ratio_at", "view_from", "compare_from", "train_mean_at", "bonus_share", "window")
+REFERENCE_METHOD = "maddpg"
+
+
+def _finite(values: list[float]) -> list[float]:
+    return [value for value in values if math.isfinite(value)]
+
+
+def bonus_summary(rows: list[dict[str, float]], alpha: float, ratio_at: list[int], view_from: int) -> dict[str, Any]:
+    """
+    What one run's ``bonus.csv`` says.
+
+    :param rows: its rows
+    :param alpha: the run's bonus weight
+    :param ratio_at: env steps at which to report the bonus / extrinsic ratio (those the run reached)
+    :param view_from: env steps from which the CI inside / outside the view is summarised
+    :return: CI at the start and over the last 10 %, ratios, and the inside / outside medians where defined
+    """
+    defined = [row for row in rows if math.isfinite(row["bonus_per_step"])]
+    if not defined:
+        return {"started": False}
+    end = rows[-1]["timesteps"]
+    last = [row["bonus_per_step"] / alpha for row in defined if row["timesteps"] >= 0.9 * end]
+    summary: dict[str, Any] = {
+        "started": True,
+        "start_step": defined[0]["timesteps"],
+        "ci_sum_at_start": defined[0]["bonus_per_step"] / alpha,
+        "ratio_at_start": defined[0]["bonus_to_extrinsic"],
+        "ci_sum_last_10_percent": float(np.mean(last)),
+        "ratio_last_10_percent": float(
+            np.mean([row["bonus_to_extrinsic"] for row in defined if row["timesteps"] >= 0.9 * end])
+        ),
+        "ratio_at": {int(row["timesteps"]): row["bonus_to_extrinsic"] for row in defined if row["timesteps"] in ratio_at},
+    }
+    view = [row for row in defined if row["timesteps"] >= view_from]
+    inside = np.array([row["ci_inside_view"] for row in view])
+    outside = np.array([row["ci_outside_view"] for row in view])
+    if len(view) and np.isfinite(inside).all() and np.isfinite(outside).all():
+        ratio = inside / outside
+        summary["view"] = {
+            "from_step": view_from,
+            "points": len(view),
+            "median_inside": float(np.median(inside)),
+            "median_outside": float(np.median(outside)),
+            "share_inside_larger": float(np.mean(inside > outside)),
+            "median_ratio": float(np.median(ratio)),
+            "ratio_p10_p90": [float(v) for v in np.percentile(ratio, [10, 90])],
+            "start_inside_outside": [defined[0]["ci_inside_view"], defined[0]["ci_outside_view"]],
+        }
+    return summary
+
+
+def curve_comparison(run: list[dict[str, float]], reference: list[dict[str, float]], episodes: int,
+                     compare_from: int) -> dict[str, Any]:
+    """
+    A run's greedy curve against the reference run of its seed, over their common evaluation points.
+
+    :param run: the run's ``evaluations.csv`` rows
+    :param reference: the reference run's rows
+    :param episodes: greedy episodes per point
+    :param compare_from: env steps from which the differences are set against their standard errors
+    :return: common points, last common step, mean and largest difference, shares within one and two errors
+    """
+    ours = {row["timesteps"]: row for row in run}
+    theirs = {row["timesteps"]: row for row in reference}
+    steps = sorted(set(ours) & set(theirs))
+    diff = np.array([ours[s]["mean_return"] - theirs[s]["mean_return"] for s in steps])
+    later = [s for s in steps if s >= compare_from]
+    later_diff = np.array([ours[s]["mean_return"] - theirs[s]["mean_return"] for s in later])
+    error = np.array([math.hypot(ours[s]["std_return"], theirs[s]["std_return"]) / math.sqrt(episodes) for s in later])
+    return {
+        "points": len(steps),
+        "last_step": steps[-1],
+        "mean_difference": float(diff.mean()),
+        "largest_difference": float(np.abs(diff).max()),
+        "compare_from": compare_from,
+        "mean_standard_error": float(error.mean()),
+        "share_within_one_error": float(np.mean(np.abs(later_diff) < error)),
+        "share_within_two_errors": float(np.mean(np.abs(later_diff) < 2 * error)),
+    }
+
+
+def window_summary(rows: list[dict[str, float]], step_key: str, window: tuple[int, int], alpha: float) -> dict[str, Any]:
+    """Mean bonus and extrinsic reward per step and the median CI inside / outside the view over a window."""
+    inside = [row for row in rows if window[0] < row[step_key] <= window[1]]
+    return {
+        "rows": len(inside),
+        "mean_bonus_per_step": float(np.mean([row["bonus_per_step"] for row in inside])),
+        "mean_extrinsic_per_step": float(np.mean([row["extrinsic_per_step"] for row in inside])),
+        "mean_ci_sum": float(np.mean([row["bonus_per_step"] for row in inside])) / alpha,
+        "median_ci_inside_view": float(np.median(_finite([row["ci_inside_view"] for row in inside]))),
+        "median_ci_outside_view": float(np.median(_finite([row["ci_outside_view"] for row in inside]))),
+    }
+
+
+def _relative(path: pathlib.Path) -> str:
+    """A path as the JSON records it: relative to the repository when it lies inside."""
+    path = path.resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def account(grid_dir: pathlib.Path, args: argparse.Namespace) -> dict[str, Any]:
+    """
+    Every figure of the account, from the run folders of ``grid_dir``.
+
+    :param grid_dir: a grid's run folder (``<out>/runs/<grid>``)
+    :param args: the options of :data:`CONFIG_KEYS` (``bonus_share`` a path or ``None``)
+    :return: the JSON values
+    """
+    runs: dict[str, dict[str, Any]] = {}
+    for folder in sorted(path for path in grid_dir.iterdir() if (path / "run.json").is_file()):
+        record = json.loads((folder / "run.json").read_text())
+        evaluations = read_csv(folder / "evaluations.csv")
+        entry: dict[str, Any] = {
+            "task": record["task"],
+            "method": record["method"],
+            "alpha": record["alpha"],
+            "seed": record["seed"],
+            "finished": record["finished"],
+            "steps_reached": evaluations[-1]["timesteps"],
+            "final_greedy_return": evaluations[-1]["mean_return"],
+            "final_training_mean_return": evaluations[-1]["train_mean_return"],
+            "_evaluations": evaluations,
+            "_episodes": record["eval_episodes"] or (100 if "PredatorPrey" in record["task"] else 10),
+        }
+        if (folder / "bonus.csv").is_file() and record["alpha"]:
+            entry["bonus"] = bonus_summary(read_csv(folder / "bonus.csv"), record["alpha"], args.ratio_at, args.view_from)
+        runs[folder.name] = entry
+    references = {(r["task"], r["seed"]): r for r in runs.values() if r["method"] == REFERENCE_METHOD}
+    for entry in runs.values():
+        reference = references.get((entry["task"], entry["seed"]))
+        if entry["method"] != REFERENCE_METHOD and reference is not None:
+            entry["against_reference"] = curve_comparison(
+                entry["_evaluations"], reference["_evaluations"], entry["_episodes"], args.compare_from
+            )
+        if entry["method"] == REFERENCE_METHOD:
+            at = {row["timesteps"]: row["train_mean_return"] for row in entry["_evaluations"]}
+            entry["training_mean_at"] = {int(s): at[s] for s in args.train_mean_at if s in at}
+    config = {key: getattr(args, key) for key in CONFIG_KEYS}
+    if config["bonus_share"] is not None:
+        config["bonus_share"] = _relative(config["bonus_share"])
+    result: dict[str, Any] = {
+        "grid_dir": _relative(grid_dir),
+        "config": config,
+        "runs": {name: {k: v for k, v in entry.items() if not k.startswith("_")} for name, entry in runs.items()},
+    }
+    if args.bonus_share is not None:
+        window = (args.window[0], args.window[1])  # a list when read back from the JSON
+        name = args.bonus_share.stem  # <Task>_alpha<alpha>_seed<seed>
+        task, alpha_part, seed_part = name.split("_")
+        alpha, seed = float(alpha_part.removeprefix("alpha")), int(seed_part.removeprefix("seed"))
+        grid_run = next(
+            folder for folder, r in runs.items()
+            if r["task"].endswith(f"/{task}-v0") and r["method"] == "scic_maddpg" and r["alpha"] == alpha and r["seed"] == seed
+        )
+        result["bonus_share_comparison"] = {
+            "window": list(window),
+            "bonus_share_csv": window_summary(read_csv(args.bonus_share), "total_timesteps", window, alpha),
+            grid_run: window_summary(read_csv(grid_dir / grid_run / "bonus.csv"), "timesteps", window, alpha),
+        }
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--grid-dir", type=pathlib.Path, default=GRID_DIR)
+    parser.add_argument("--ratio-at", type=int, nargs="+", default=[150_000, 400_000, 600_000, 900_000])
+    parser.add_argument("--view-from", type=int, default=200_000)
+    parser.add_argument("--compare-from", type=int, default=100_000)
+    parser.add_argument("--train-mean-at", type=int, nargs="+", default=[250_000, 1_000_000])
+    parser.add_argument("--bonus-share", type=pathlib.Path, default=None, help="a benchmarks.bonus_share CSV")
+    parser.add_argument("--window", type=int, nargs=2, default=[150_000, 200_000])
+    parser.add_argument("--out", type=pathlib.Path, default=GRID_DIR.parents[1] / "account.json")
+    args = parser.parse_args()
+    if not args.grid_dir.is_dir():
+        raise SystemExit(f"--grid-dir must be a grid's run folder, got {args.grid_dir}")
+    result = account(args.grid_dir.resolve(), args)
+    atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
