@@ -107,16 +107,18 @@ def curve_comparison(run: list[dict[str, float]], reference: list[dict[str, floa
     later = [s for s in steps if s >= compare_from]
     later_diff = np.array([ours[s]["mean_return"] - theirs[s]["mean_return"] for s in later])
     error = np.array([math.hypot(ours[s]["std_return"], theirs[s]["std_return"]) / math.sqrt(episodes) for s in later])
-    return {
+    result: dict[str, Any] = {
         "points": len(steps),
         "last_step": steps[-1],
         "mean_difference": float(diff.mean()),
         "largest_difference": float(np.abs(diff).max()),
         "compare_from": compare_from,
-        "mean_standard_error": float(error.mean()),
-        "share_within_one_error": float(np.mean(np.abs(later_diff) < error)),
-        "share_within_two_errors": float(np.mean(np.abs(later_diff) < 2 * error)),
     }
+    # A run that has not reached ``compare_from`` has nothing to set against the errors yet: JSON null, not NaN.
+    result["mean_standard_error"] = float(error.mean()) if later else None
+    result["share_within_one_error"] = float(np.mean(np.abs(later_diff) < error)) if later else None
+    result["share_within_two_errors"] = float(np.mean(np.abs(later_diff) < 2 * error)) if later else None
+    return result
 
 
 def window_summary(rows: list[dict[str, float]], step_key: str, window: tuple[int, int], alpha: float) -> dict[str, Any]:
@@ -214,7 +216,7 @@ def main() -> None:
     if not args.grid_dir.is_dir():
         raise SystemExit(f"--grid-dir must be a grid's run folder, got {args.grid_dir}")
     result = account(args.grid_dir.resolve(), args)
-    atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
+    atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
     print(f"wrote {args.out}")
 
 
