@@ -13,6 +13,7 @@ seed; this script computes those from the run folders alone and writes them as J
   over their common evaluation points, and the share of differences from ``--compare-from`` steps on within one
   and two standard errors of a difference of two means (each point's ``std_return`` over sqrt(episodes));
 - the reference runs' training-mean return at ``--train-mean-at`` steps;
+- per arm (task, method, alpha): the spread (min, mean, max) of those figures over its finished seeds;
 - with ``--bonus-share``: the same window statistics for a ``benchmarks.bonus_share`` CSV and for the grid's
   run of that task, seed and alpha, over ``--window``.
 
@@ -134,6 +135,46 @@ def window_summary(rows: list[dict[str, float]], step_key: str, window: tuple[in
     }
 
 
+def _spread(values: list[float]) -> dict[str, float]:
+    return {"min": float(min(values)), "mean": float(np.mean(values)), "max": float(max(values))}
+
+
+def arm_summary(entries: list[dict[str, Any]]) -> dict[str, Any]:
+    """
+    One arm (task, method, alpha) over its finished runs: the spread (min, mean, max) over seeds of the per-run
+    figures the account quotes for a whole arm. Unfinished runs are left out so that a figure does not move
+    as a run goes on.
+
+    :param entries: the arm's per-run entries (of :func:`account`)
+    :return: the seeds finished and the spreads
+    """
+    done = sorted((entry for entry in entries if entry["finished"]), key=lambda entry: entry["seed"])
+    summary: dict[str, Any] = {"seeds_finished": [entry["seed"] for entry in done]}
+    if not done:
+        return summary
+    summary["final_greedy_return"] = _spread([entry["final_greedy_return"] for entry in done])
+    summary["final_training_mean_return"] = _spread([entry["final_training_mean_return"] for entry in done])
+    bonus = [entry["bonus"] for entry in done if entry.get("bonus", {}).get("started")]
+    if bonus:
+        for key in ("ci_sum_at_start", "ratio_at_start", "ci_sum_last_10_percent", "ratio_last_10_percent"):
+            summary[key] = _spread([b[key] for b in bonus])
+        views = [b["view"] for b in bonus if "view" in b]
+        if views:
+            for key in ("median_inside", "median_outside", "median_ratio", "share_inside_larger"):
+                summary[f"view_{key}"] = _spread([view[key] for view in views])
+    against = [entry["against_reference"] for entry in done if "against_reference" in entry]
+    if against:
+        summary["curve_mean_difference"] = _spread([a["mean_difference"] for a in against])
+        within = [a["share_within_two_errors"] for a in against if a["share_within_two_errors"] is not None]
+        if within:
+            summary["curve_share_within_two_errors"] = _spread(within)
+    trained = [entry["training_mean_at"] for entry in done if "training_mean_at" in entry]
+    if trained:
+        steps = sorted(set.intersection(*(set(t) for t in trained)))
+        summary["training_mean_at"] = {str(step): _spread([t[step] for t in trained]) for step in steps}
+    return summary
+
+
 def _relative(path: pathlib.Path) -> str:
     """A path as the JSON records it: relative to the repository when it lies inside."""
     path = path.resolve()
@@ -185,6 +226,10 @@ def account(grid_dir: pathlib.Path, args: argparse.Namespace) -> dict[str, Any]:
         "config": config,
         "runs": {name: {k: v for k, v in entry.items() if not k.startswith("_")} for name, entry in runs.items()},
     }
+    arms: dict[str, list[dict[str, Any]]] = {}
+    for name, entry in result["runs"].items():
+        arms.setdefault(name.rsplit("_seed", 1)[0], []).append(entry)
+    result["arms"] = {arm: arm_summary(entries) for arm, entries in sorted(arms.items())}
     if args.bonus_share is not None:
         window = (args.window[0], args.window[1])  # a list when read back from the JSON
         name = args.bonus_share.stem  # <Task>_alpha<alpha>_seed<seed>

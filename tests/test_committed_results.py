@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.influence_grid_account import account, curve_comparison
+from benchmarks.influence_grid_account import account
 from sb3_scic.experiments.stats import grid_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,15 +42,3 @@ def test_committed_influence_account_is_recomputed_from_the_committed_csvs() -> 
     started = {path.parent.name for path in (ROOT / committed["grid_dir"]).glob("*/run.json")}
     assert set(committed["runs"]) == started
 
-
-def test_a_run_short_of_the_comparison_start_has_null_error_shares() -> None:
-    # A run that just started has points only before ``compare_from``: its shares are null, which strict JSON
-    # (and the recomputation above, where NaN != NaN) accepts, while the differences it has are still given.
-    rows = [{"timesteps": float(t), "mean_return": float(r), "std_return": 2.0} for t, r in [(0, 1), (5000, 3)]]
-    reference = [{"timesteps": float(t), "mean_return": 0.0, "std_return": 2.0} for t in (0, 5000, 10000)]
-    short = curve_comparison(rows, reference, episodes=100, compare_from=10000)
-    assert short["points"] == 2 and short["mean_difference"] == 2.0 and short["largest_difference"] == 3.0
-    assert short["mean_standard_error"] is None and short["share_within_two_errors"] is None
-    json.dumps(short, allow_nan=False)
-    reached = curve_comparison(rows, reference, episodes=100, compare_from=5000)
-    assert reached["share_within_one_error"] == 0.0  # |3| > hypot(2, 2) / 10

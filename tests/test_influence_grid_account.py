@@ -1,0 +1,46 @@
+"""The influence account's summaries on runs built for the test, where every figure is known."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import pytest
+
+from benchmarks.influence_grid_account import arm_summary, curve_comparison
+
+
+def test_a_run_short_of_the_comparison_start_has_null_error_shares() -> None:
+    # A run that just started has points only before ``compare_from``: its shares are null, which strict JSON
+    # (and the recomputation above, where NaN != NaN) accepts, while the differences it has are still given.
+    rows = [{"timesteps": float(t), "mean_return": float(r), "std_return": 2.0} for t, r in [(0, 1), (5000, 3)]]
+    reference = [{"timesteps": float(t), "mean_return": 0.0, "std_return": 2.0} for t in (0, 5000, 10000)]
+    short = curve_comparison(rows, reference, episodes=100, compare_from=10000)
+    assert short["points"] == 2 and short["mean_difference"] == 2.0 and short["largest_difference"] == 3.0
+    assert short["mean_standard_error"] is None and short["share_within_two_errors"] is None
+    json.dumps(short, allow_nan=False)
+    reached = curve_comparison(rows, reference, episodes=100, compare_from=5000)
+    assert reached["share_within_one_error"] == 0.0  # |3| > hypot(2, 2) / 10
+
+
+def _entry(seed: int, finished: bool, greedy: float, ci_last: float | None = None) -> dict[str, Any]:
+    entry: dict[str, Any] = {"seed": seed, "finished": finished, "final_greedy_return": greedy,
+                             "final_training_mean_return": greedy + 1.0}
+    if ci_last is not None:
+        entry["bonus"] = {"started": True, "ci_sum_at_start": 0.1, "ratio_at_start": 0.5,
+                          "ci_sum_last_10_percent": ci_last, "ratio_last_10_percent": ci_last / 10}
+        entry["against_reference"] = {"mean_difference": greedy, "share_within_two_errors": None}
+    return entry
+
+
+def test_an_arm_summary_spreads_over_its_finished_seeds_only() -> None:
+    arm = [_entry(2, True, 4.0, 0.3), _entry(0, True, 1.0, 0.1), _entry(1, False, 100.0, 9.0)]
+    summary = arm_summary(arm)
+    assert summary["seeds_finished"] == [0, 2]
+    assert summary["final_greedy_return"] == {"min": 1.0, "mean": 2.5, "max": 4.0}
+    assert summary["final_training_mean_return"]["mean"] == 3.5
+    assert summary["ci_sum_last_10_percent"] == pytest.approx({"min": 0.1, "mean": 0.2, "max": 0.3})
+    assert summary["curve_mean_difference"]["max"] == 4.0
+    # No run has reached the comparison's start: no share is made up from nothing.
+    assert "curve_share_within_two_errors" not in summary and "view_median_ratio" not in summary
+    assert arm_summary([_entry(0, False, 1.0)]) == {"seeds_finished": []}
