@@ -4,7 +4,8 @@ The grid's table (``python -m sb3_scic.experiments plot``) gives the final retur
 quotes, per run, what the bonus measured and how a SCIC run's curve compares with the MADDPG run of the same
 seed; this script computes those from the run folders alone and writes them as JSON:
 
-- per run: final greedy and training-mean returns, the env steps reached, and for SCIC runs the CI summed over
+- per run: final greedy and training-mean returns, the mean greedy return over the last 10 % of the steps
+  reached, the env steps reached, and for SCIC runs the CI summed over
   the other agents (``bonus_per_step`` / alpha) when the bonus starts and over the last 10 % of the steps
   reached, the bonus / extrinsic ratio at chosen steps and over that last 10 %, and (tasks with a view radius)
   the median CI of pairs inside and outside the view from ``--view-from`` steps on, with the percentiles of
@@ -153,7 +154,8 @@ def arm_summary(entries: list[dict[str, Any]]) -> dict[str, Any]:
     if not done:
         return summary
     summary["final_greedy_return"] = _spread([entry["final_greedy_return"] for entry in done])
-    summary["final_training_mean_return"] = _spread([entry["final_training_mean_return"] for entry in done])
+    for key in ("final_training_mean_return", "greedy_mean_last_10_percent"):
+        summary[key] = _spread([entry[key] for entry in done])
     bonus = [entry["bonus"] for entry in done if entry.get("bonus", {}).get("started")]
     if bonus:
         for key in ("ci_sum_at_start", "ratio_at_start", "ci_sum_last_10_percent", "ratio_last_10_percent"):
@@ -202,6 +204,11 @@ def account(grid_dir: pathlib.Path, args: argparse.Namespace) -> dict[str, Any]:
             "steps_reached": evaluations[-1]["timesteps"],
             "final_greedy_return": evaluations[-1]["mean_return"],
             "final_training_mean_return": evaluations[-1]["train_mean_return"],
+            # The greedy points of the last 10 % of the steps: on Predator-Prey one 100-episode point has a
+            # standard error near 8 from its episodes alone; the mean of 21 points (at 1M steps) a third of that.
+            "greedy_mean_last_10_percent": float(np.mean(
+                [row["mean_return"] for row in evaluations if row["timesteps"] >= 0.9 * evaluations[-1]["timesteps"]]
+            )),
             "_evaluations": evaluations,
             "_episodes": record["eval_episodes"] or (100 if "PredatorPrey" in record["task"] else 10),
         }

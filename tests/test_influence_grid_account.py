@@ -25,7 +25,8 @@ def test_a_run_short_of_the_comparison_start_has_null_error_shares() -> None:
 
 def _entry(seed: int, finished: bool, greedy: float, ci_last: float | None = None) -> dict[str, Any]:
     entry: dict[str, Any] = {"seed": seed, "finished": finished, "final_greedy_return": greedy,
-                             "final_training_mean_return": greedy + 1.0}
+                             "final_training_mean_return": greedy + 1.0,
+                             "greedy_mean_last_10_percent": greedy - 1.0}
     if ci_last is not None:
         entry["bonus"] = {"started": True, "ci_sum_at_start": 0.1, "ratio_at_start": 0.5,
                           "ci_sum_last_10_percent": ci_last, "ratio_last_10_percent": ci_last / 10}
@@ -39,6 +40,7 @@ def test_an_arm_summary_spreads_over_its_finished_seeds_only() -> None:
     assert summary["seeds_finished"] == [0, 2]
     assert summary["final_greedy_return"] == {"min": 1.0, "mean": 2.5, "max": 4.0}
     assert summary["final_training_mean_return"]["mean"] == 3.5
+    assert summary["greedy_mean_last_10_percent"]["min"] == 0.0
     assert summary["ci_sum_last_10_percent"] == pytest.approx({"min": 0.1, "mean": 0.2, "max": 0.3})
     assert summary["curve_mean_difference"]["max"] == 4.0
     # No run has reached the comparison's start: no share is made up from nothing.
