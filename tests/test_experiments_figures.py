@@ -16,7 +16,7 @@ from rliable import metrics
 
 from sb3_scic.experiments import figures
 from sb3_scic.experiments.figures import bands_by_task, write_report
-from sb3_scic.experiments.stats import grid_table, load_curves, load_grid_info
+from sb3_scic.experiments.stats import RunCurve, grid_table, late_greedy_return, load_curves, load_grid_info
 
 PP3, NAV3 = "sb3_scic/PredatorPrey3-v0", "sb3_scic/Navigation3-v0"
 SCIC = "SCIC-MADDPG, alpha=0.01"
@@ -227,3 +227,31 @@ def test_groups_from_grid_json_and_fallback(grid: Path) -> None:
     (grid_dir / "grid.json").write_text(json.dumps(record))
     with pytest.raises(ValueError, match="reference 'QMIX'"):
         load_grid_info(grid_dir, curves)
+
+
+def test_late_columns_average_the_last_tenth_of_each_curve(grid: Path) -> None:
+    # Every fixture curve is final * step / 1000: its points from step 900 on (900, 950, 1000) average 0.95 * final.
+    rows = rows_of(grid_table(grid / "runs" / "mine", reps=REPS, seed=4))
+    assert rows[PP3, "MADDPG"]["late_return_iqm"]["point"] == pytest.approx(0.95 * (2.0 + 4.0) / 2, abs=1e-12)
+    assert rows[PP3, SCIC]["late_return_iqm"]["point"] == pytest.approx(0.95 * (5.0 + 6.0 + 13.0) / 3, abs=1e-12)
+    assert rows[PP3, SCIC]["p_late_better_than_reference"]["point"] == pytest.approx(10 / 12, abs=1e-12)
+    assert rows[PP3, "MADDPG"]["p_late_better_than_reference"] is None
+    # SI's unfinished seed (50 at every point) stays out, as in the final columns.
+    assert rows[PP3, "SI"]["late_return_iqm"]["point"] == pytest.approx(0.95 * 7.0, abs=1e-12)
+    write_report(grid, reps=REPS, bootstrap_seed=4)
+    markdown = markdown_rows(grid / "figures" / "mine_table.md")
+    assert markdown["PredatorPrey3", "SI"][7] == "6.65 (1 seed: no interval)"
+    assert markdown["PredatorPrey3", "MADDPG"][8] == "reference"
+    assert markdown["PredatorPrey3", "PMIC"][7:] == ["", ""]
+
+
+def test_late_greedy_return_of_one_run() -> None:
+    steps = np.arange(0, 1_000_001, 5000, dtype=float)
+    run = RunCurve(grid="g", task=PP3, group="MADDPG", seed=0, timesteps=steps, returns=steps / 1e4, finished=True,
+                   run_id="r", train_returns=steps * np.nan, total_timesteps=1_000_000, eval_episodes=100,
+                   episode_lengths=(25,))
+    # 21 points from 900k to 1M, returns 90 to 100: mean 95.
+    assert late_greedy_return(run) == pytest.approx(95.0, abs=1e-12)
+    assert late_greedy_return(run, fraction=1.0) == pytest.approx(50.0, abs=1e-12)
+    with pytest.raises(ValueError, match="fraction must be in"):
+        late_greedy_return(run, fraction=0.0)

@@ -221,6 +221,8 @@ def table_markdown(table: dict[str, Any], title: str) -> str:
         "at the end, mean over finished seeds; the quantity of PMIC's published curves.",
         "- Bonus / extrinsic: SCIC's bonus summed over estimator updates divided by the summed |extrinsic reward|, "
         f"mean over the last {percent} of training, then over finished seeds.",
+        f"- Last {percent}: each finished run's mean greedy return over its evaluations of the last {percent} of "
+        "its env steps, then the IQM over seeds as above; less evaluation noise than the final point alone.",
     ]
     columns = [
         "Task",
@@ -230,8 +232,10 @@ def table_markdown(table: dict[str, Any], title: str) -> str:
         "Final training-mean return",
         f"Bonus / extrinsic, last {percent}",
     ]
+    columns.append(f"Greedy return, last {percent}, IQM [95% CI]")
     if reference is not None:
-        columns.append(f"P(group > {reference}) [95% CI]")
+        columns[-1:-1] = [f"P(group > {reference}) [95% CI]"]
+        columns.append(f"P(group > {reference}), last {percent} [95% CI]")
     else:
         notes.append("- grid.json names no reference group, so no group is compared with another.")
     lines = [f"## {title}", "", *notes, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
@@ -252,9 +256,12 @@ def table_markdown(table: dict[str, Any], title: str) -> str:
                 "" if train is None else f"{train:.2f}",
                 "" if ratio is None else f"{ratio:.3g}",
             ]
+        is_reference = row["group"] == reference
         if reference is not None:
-            better = row["p_better_than_reference"]
-            cells.append("reference" if row["group"] == reference else _estimate_cell(better))
+            cells.append("reference" if is_reference else _estimate_cell(row["p_better_than_reference"]))
+        cells.append("" if row["missing"] is not None else _estimate_cell(row["late_return_iqm"], "no finished runs"))
+        if reference is not None:
+            cells.append("reference" if is_reference else _estimate_cell(row["p_late_better_than_reference"]))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

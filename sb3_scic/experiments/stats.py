@@ -48,6 +48,9 @@ DEFINITIONS = {
     "extrinsic reward, averaged over the bonus.csv rows of the last final_fraction of training, then over seeds",
     "p_better_than_reference": "probability that a finished run of the group ends above one of the reference "
     "group (rliable's probability of improvement), with its stratified-bootstrap percentile interval",
+    "late_return_iqm": "as final_return_iqm, of each finished run's mean greedy return over its evaluations of the "
+    "last final_fraction of its env steps (less evaluation noise than one point)",
+    "p_late_better_than_reference": "as p_better_than_reference, of those late means",
 }
 
 
@@ -439,6 +442,25 @@ def final_bonus_ratio(run: RunCurve, fraction: float = FINAL_FRACTION) -> float 
     return float(values.mean()) if len(values) else None
 
 
+def late_greedy_return(run: RunCurve, fraction: float = FINAL_FRACTION) -> float:
+    """
+    A run's mean greedy return over the evaluations of the last ``fraction`` of its env steps.
+
+    One evaluation point carries the noise of its greedy episodes (on Predator-Prey a standard error near 8 from
+    100 episodes); the mean over the points from ``(1 - fraction)`` of the last step on (21 points at 1M steps
+    with 5,000 steps between them) carries far less, at the price of averaging a still-learning policy.
+
+    :param run: the run
+    :param fraction: the share of the steps at the end, in ``(0, 1]``
+    :return: the mean over those points (at least the last)
+    """
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    if len(run.timesteps) == 0:
+        raise ValueError(f"run {run.run_id} has no evaluations")
+    return float(run.returns[run.timesteps >= (1 - fraction) * run.timesteps[-1]].mean())
+
+
 def _estimate(point: float, lower: float | None, upper: float | None, note: str | None = None) -> dict[str, Any]:
     return {"point": float(point), "lower": lower, "upper": upper, "note": note}
 
@@ -474,8 +496,9 @@ def final_table(curves: list[RunCurve], info: GridInfo, reps: int = 2000, seed: 
     (a grid whose arms give a group to some tasks only has no row for it on the others): finished and planned
     runs, the IQM of the final greedy returns with its 95 % interval, the mean final training-mean return, the
     mean bonus / extrinsic ratio over the last 10 % of training (groups with a bonus log) and P(group >
-    reference) with its 95 % interval. Only runs that did all their env steps count in the final statistics; an
-    estimate from a single seed has no interval (its ``note`` says so).
+    reference) with its 95 % interval; then the same IQM and P(group > reference) of each run's mean greedy
+    return over its last 10 % of steps (:func:`late_greedy_return`). Only runs that did all their env steps
+    count in the final statistics; an estimate from a single seed has no interval (its ``note`` says so).
 
     :param curves: runs of the grid (:func:`load_curves`)
     :param info: the grid (:func:`load_grid_info`)
@@ -489,6 +512,7 @@ def final_table(curves: list[RunCurve], info: GridInfo, reps: int = 2000, seed: 
         for group in info.groups
     }
     final = {key: np.array([[run.returns[-1]] for run in runs]).reshape(-1, 1) for key, runs in finished.items()}
+    late = {key: np.array([[late_greedy_return(run)] for run in runs]).reshape(-1, 1) for key, runs in finished.items()}
     rows = []
     for task in info.tasks:
         for group in info.groups:
@@ -498,11 +522,10 @@ def final_table(curves: list[RunCurve], info: GridInfo, reps: int = 2000, seed: 
                 continue
             has_bonus = any(run.bonus is not None for run in curves if run.task == task and run.group == group)
             reference = info.reference
-            better = (
-                None
-                if reference is None or group == reference
-                else _improvement_estimate(final[task, group], final[task, reference], reps, seed)
-            )
+            better = late_better = None
+            if reference is not None and group != reference:
+                better = _improvement_estimate(final[task, group], final[task, reference], reps, seed)
+                late_better = _improvement_estimate(late[task, group], late[task, reference], reps, seed)
             rows.append(
                 {
                     "task": task,
@@ -515,6 +538,8 @@ def final_table(curves: list[RunCurve], info: GridInfo, reps: int = 2000, seed: 
                     "final_train_mean_return": _mean_or_none(float(run.train_returns[-1]) for run in runs),
                     "bonus_to_extrinsic_final": _mean_or_none(final_bonus_ratio(run) for run in runs) if has_bonus else None,
                     "p_better_than_reference": better,
+                    "late_return_iqm": _iqm_estimate(late[task, group], reps, seed),
+                    "p_late_better_than_reference": late_better,
                 }
             )
     lengths = sorted({length for run in curves for length in run.episode_lengths})
