@@ -5,11 +5,10 @@ quotes, per run, what the bonus measured and how a SCIC run's curve compares wit
 seed; this script computes those from the run folders alone and writes them as JSON:
 
 - per run: final greedy and training-mean returns, the mean greedy return over the last 10 % of the steps
-  reached, the env steps reached, and for SCIC runs the CI summed over
-  the other agents (``bonus_per_step`` / alpha) when the bonus starts and over the last 10 % of the steps
-  reached, the bonus / extrinsic ratio at chosen steps and over that last 10 %, and (tasks with a view radius)
-  the median CI of pairs inside and outside the view from ``--view-from`` steps on, with the percentiles of
-  their ratio;
+  reached, the env steps reached, and for SCIC runs the CI summed over the other agents (``bonus_per_step`` /
+  alpha) when the bonus starts and over the last 10 % of the steps reached, the bonus / extrinsic ratio and the
+  CI sum at chosen steps, the ratio over that last 10 %, and (tasks with a view radius) the median CI of pairs
+  inside and outside the view from ``--view-from`` steps on, with the percentiles of their ratio;
 - per SCIC run against the reference run of its seed: the mean and largest difference of the greedy curves
   over their common evaluation points, and the share of differences from ``--compare-from`` steps on within one
   and two standard errors of a difference of two means (each point's ``std_return`` over sqrt(episodes));
@@ -53,7 +52,7 @@ def bonus_summary(rows: list[dict[str, float]], alpha: float, ratio_at: list[int
 
     :param rows: its rows
     :param alpha: the run's bonus weight
-    :param ratio_at: env steps at which to report the bonus / extrinsic ratio (those the run reached)
+    :param ratio_at: env steps at which to report the bonus / extrinsic ratio and the CI sum (those the run reached)
     :param view_from: env steps from which the CI inside / outside the view is summarised
     :return: CI at the start and over the last 10 %, ratios, and the inside / outside medians where defined
     """
@@ -72,6 +71,7 @@ def bonus_summary(rows: list[dict[str, float]], alpha: float, ratio_at: list[int
             np.mean([row["bonus_to_extrinsic"] for row in defined if row["timesteps"] >= 0.9 * end])
         ),
         "ratio_at": {int(row["timesteps"]): row["bonus_to_extrinsic"] for row in defined if row["timesteps"] in ratio_at},
+        "ci_sum_at": {int(row["timesteps"]): row["bonus_per_step"] / alpha for row in defined if row["timesteps"] in ratio_at},
     }
     view = [row for row in defined if row["timesteps"] >= view_from]
     inside = np.array([row["ci_inside_view"] for row in view])
