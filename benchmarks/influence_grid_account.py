@@ -33,7 +33,9 @@ from typing import Any
 import numpy as np
 
 from sb3_scic.common.atomic_files import atomic_write_text
+from sb3_scic.experiments.grids import default_eval_episodes
 from sb3_scic.experiments.run import read_csv
+from sb3_scic.experiments.stats import late_mean
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 GRID_DIR = ROOT / "benchmarks" / "results" / "influence_grid" / "runs" / "influence"
@@ -60,16 +62,14 @@ def bonus_summary(rows: list[dict[str, float]], alpha: float, ratio_at: list[int
     if not defined:
         return {"started": False}
     end = rows[-1]["timesteps"]
-    last = [row["bonus_per_step"] / alpha for row in defined if row["timesteps"] >= 0.9 * end]
+    last = [row for row in defined if row["timesteps"] >= 0.9 * end]
     summary: dict[str, Any] = {
         "started": True,
         "start_step": defined[0]["timesteps"],
         "ci_sum_at_start": defined[0]["bonus_per_step"] / alpha,
         "ratio_at_start": defined[0]["bonus_to_extrinsic"],
-        "ci_sum_last_10_percent": float(np.mean(last)),
-        "ratio_last_10_percent": float(
-            np.mean([row["bonus_to_extrinsic"] for row in defined if row["timesteps"] >= 0.9 * end])
-        ),
+        "ci_sum_last_10_percent": float(np.mean([row["bonus_per_step"] / alpha for row in last])),
+        "ratio_last_10_percent": float(np.mean([row["bonus_to_extrinsic"] for row in last])),
         "ratio_at": {int(row["timesteps"]): row["bonus_to_extrinsic"] for row in defined if row["timesteps"] in ratio_at},
         "ci_sum_at": {int(row["timesteps"]): row["bonus_per_step"] / alpha for row in defined if row["timesteps"] in ratio_at},
     }
@@ -153,8 +153,7 @@ def arm_summary(entries: list[dict[str, Any]]) -> dict[str, Any]:
     summary: dict[str, Any] = {"seeds_finished": [entry["seed"] for entry in done]}
     if not done:
         return summary
-    summary["final_greedy_return"] = _spread([entry["final_greedy_return"] for entry in done])
-    for key in ("final_training_mean_return", "greedy_mean_last_10_percent"):
+    for key in ("final_greedy_return", "final_training_mean_return", "greedy_mean_last_10_percent"):
         summary[key] = _spread([entry[key] for entry in done])
     bonus = [entry["bonus"] for entry in done if entry.get("bonus", {}).get("started")]
     if bonus:
@@ -204,13 +203,12 @@ def account(grid_dir: pathlib.Path, args: argparse.Namespace) -> dict[str, Any]:
             "steps_reached": evaluations[-1]["timesteps"],
             "final_greedy_return": evaluations[-1]["mean_return"],
             "final_training_mean_return": evaluations[-1]["train_mean_return"],
-            # The greedy points of the last 10 % of the steps: on Predator-Prey one 100-episode point has a
-            # standard error near 8 from its episodes alone; the mean of 21 points (at 1M steps) a third of that.
-            "greedy_mean_last_10_percent": float(np.mean(
-                [row["mean_return"] for row in evaluations if row["timesteps"] >= 0.9 * evaluations[-1]["timesteps"]]
-            )),
+            # The same late mean as the grid table's (less evaluation noise than the final point alone).
+            "greedy_mean_last_10_percent": late_mean(
+                np.array([row["timesteps"] for row in evaluations]), np.array([row["mean_return"] for row in evaluations])
+            ),
             "_evaluations": evaluations,
-            "_episodes": record["eval_episodes"] or (100 if "PredatorPrey" in record["task"] else 10),
+            "_episodes": record["eval_episodes"] or default_eval_episodes(record["task"]),
         }
         if (folder / "bonus.csv").is_file() and record["alpha"]:
             entry["bonus"] = bonus_summary(read_csv(folder / "bonus.csv"), record["alpha"], args.ratio_at, args.view_from)

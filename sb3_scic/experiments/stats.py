@@ -442,9 +442,25 @@ def final_bonus_ratio(run: RunCurve, fraction: float = FINAL_FRACTION) -> float 
     return float(values.mean()) if len(values) else None
 
 
+def late_mean(timesteps: np.ndarray, values: np.ndarray, fraction: float = FINAL_FRACTION) -> float:
+    """
+    The mean of a curve over its points from ``(1 - fraction)`` of its last step on.
+
+    :param timesteps: ``(T,)`` env steps, increasing
+    :param values: ``(T,)`` the curve
+    :param fraction: the share of the steps at the end, in ``(0, 1]``
+    :return: the mean over those points (at least the last)
+    """
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    if len(timesteps) == 0:
+        raise ValueError("timesteps must hold at least one evaluation")
+    return float(values[timesteps >= (1 - fraction) * timesteps[-1]].mean())
+
+
 def late_greedy_return(run: RunCurve, fraction: float = FINAL_FRACTION) -> float:
     """
-    A run's mean greedy return over the evaluations of the last ``fraction`` of its env steps.
+    A run's mean greedy return over the evaluations of the last ``fraction`` of its env steps (:func:`late_mean`).
 
     One evaluation point carries the noise of its greedy episodes (on Predator-Prey a standard error near 8 from
     100 episodes); the mean over the points from ``(1 - fraction)`` of the last step on (21 points at 1M steps
@@ -454,11 +470,9 @@ def late_greedy_return(run: RunCurve, fraction: float = FINAL_FRACTION) -> float
     :param fraction: the share of the steps at the end, in ``(0, 1]``
     :return: the mean over those points (at least the last)
     """
-    if not 0 < fraction <= 1:
-        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
     if len(run.timesteps) == 0:
         raise ValueError(f"run {run.run_id} has no evaluations")
-    return float(run.returns[run.timesteps >= (1 - fraction) * run.timesteps[-1]].mean())
+    return late_mean(run.timesteps, run.returns, fraction)
 
 
 def _estimate(point: float, lower: float | None, upper: float | None, note: str | None = None) -> dict[str, Any]:
