@@ -35,7 +35,7 @@ import numpy as np
 from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.experiments.grids import default_eval_episodes
 from sb3_scic.experiments.run import read_csv
-from sb3_scic.experiments.stats import late_mean
+from sb3_scic.experiments.stats import late_bonus_rows, late_mean
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 GRID_DIR = ROOT / "benchmarks" / "results" / "influence_grid" / "runs" / "influence"
@@ -61,8 +61,9 @@ def bonus_summary(rows: list[dict[str, float]], alpha: float, ratio_at: list[int
     defined = [row for row in rows if math.isfinite(row["bonus_per_step"])]
     if not defined:
         return {"started": False}
-    end = rows[-1]["timesteps"]
-    last = [row for row in defined if row["timesteps"] >= 0.9 * end]
+    # The same rows as the grid table's bonus column (``final_bonus_ratio``), for a run still going up to its last row.
+    in_window = late_bonus_rows(np.array([row["timesteps"] for row in rows]), rows[-1]["timesteps"])
+    last = [row for row, keep in zip(rows, in_window, strict=True) if keep and math.isfinite(row["bonus_per_step"])]
     summary: dict[str, Any] = {
         "started": True,
         "start_step": defined[0]["timesteps"],

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
+from grid_folders import write_run
 
-from benchmarks.influence_grid_account import arm_summary, curve_comparison
+from benchmarks.influence_grid_account import arm_summary, bonus_summary, curve_comparison
+from sb3_scic.experiments.run import read_csv
+from sb3_scic.experiments.stats import final_bonus_ratio, load_curves
 
 
 def test_a_run_short_of_the_comparison_start_has_null_error_shares() -> None:
@@ -46,3 +51,19 @@ def test_an_arm_summary_spreads_over_its_finished_seeds_only() -> None:
     # No run has reached the comparison's start: no share is made up from nothing.
     assert "curve_share_within_two_errors" not in summary and "view_median_ratio" not in summary
     assert arm_summary([_entry(0, False, 1.0)]) == {"seeds_finished": []}
+
+
+def test_the_account_and_the_table_average_the_same_late_bonus_rows(tmp_path: Path) -> None:
+    # Rows every 100 steps up to 1,000: the row at 900 covers steps 801-900 and so lies outside the last 10 %.
+    steps = list(range(0, 1001, 100))
+    ratios = [np.nan] + [float(k) for k in range(1, 11)]
+    write_run(tmp_path, task="sb3_scic/PredatorPrey3-v0", group="SCIC", method="scic_maddpg", seed=0,
+              steps=steps, returns=[0.0] * len(steps), bonus=ratios, alpha=0.5)
+    (run,) = load_curves(tmp_path)
+    rows = read_csv(next(tmp_path.glob("*/bonus.csv")))
+    summary = bonus_summary(rows, alpha=0.5, ratio_at=[], view_from=0)
+    assert final_bonus_ratio(run) == summary["ratio_last_10_percent"] == 10.0
+    assert summary["ci_sum_last_10_percent"] == 20.0  # bonus_per_step 10 over alpha 0.5
+    # A run still going is summarised up to its last row, by the same rule.
+    partial = bonus_summary(rows[:6], alpha=0.5, ratio_at=[], view_from=0)
+    assert partial["ratio_last_10_percent"] == 5.0

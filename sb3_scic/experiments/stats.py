@@ -421,12 +421,27 @@ def bonus_curves(curves: list[RunCurve]) -> dict[str, dict[str, BonusCurve]]:
     return result
 
 
+def late_bonus_rows(timesteps: np.ndarray, end: float, fraction: float = FINAL_FRACTION) -> np.ndarray:
+    """
+    Which ``bonus.csv`` rows cover the last ``fraction`` of training up to env step ``end``.
+
+    A row at step t covers the estimator updates since the previous row, so the row at exactly
+    ``(1 - fraction) * end`` covers the steps before that boundary and is left out. A run stopped before
+    ``(1 - fraction) * end`` has no rows in the window.
+
+    :param timesteps: ``(K,)`` env steps of the rows, increasing
+    :param end: the last env step of the window (the run's total steps, or its last row for a run still going)
+    :param fraction: the share of training at the end, in ``(0, 1]``
+    :return: ``(K,)`` boolean mask
+    """
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    return np.asarray(timesteps, dtype=float) > (1 - fraction) * end
+
+
 def final_bonus_ratio(run: RunCurve, fraction: float = FINAL_FRACTION) -> float | None:
     """
-    A run's mean bonus / extrinsic ratio over the last ``fraction`` of its training.
-
-    A ``bonus.csv`` row at step t covers the updates since the previous row, so the rows after
-    ``(1 - fraction) * total_timesteps`` are those of the last ``fraction`` of training (at least the last row).
+    A run's mean bonus / extrinsic ratio over the last ``fraction`` of its training (rows of :func:`late_bonus_rows`).
 
     :param run: the run
     :param fraction: the share of training at the end, in ``(0, 1]``
@@ -437,7 +452,7 @@ def final_bonus_ratio(run: RunCurve, fraction: float = FINAL_FRACTION) -> float 
     if run.bonus is None or len(run.bonus.timesteps) == 0:
         return None
     end = run.total_timesteps if run.total_timesteps is not None else float(run.bonus.timesteps[-1])
-    values = run.bonus.bonus_to_extrinsic[run.bonus.timesteps > (1 - fraction) * end]
+    values = run.bonus.bonus_to_extrinsic[late_bonus_rows(run.bonus.timesteps, end, fraction)]
     values = values[np.isfinite(values)]
     return float(values.mean()) if len(values) else None
 
