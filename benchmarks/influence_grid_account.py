@@ -17,6 +17,9 @@ seed; this script computes those from the run folders alone and writes them as J
 - with ``--bonus-share``: the same window statistics for a ``benchmarks.bonus_share`` CSV and for the grid's
   run of that task, seed and alpha, over ``--window``.
 
+Beside the JSON it writes the same per-run figures as one markdown table (``--table``), one row per run, grouped
+by task and arm, so that a reader can compare seeds without reading the JSON.
+
 Example (the committed result)::
 
     python -m benchmarks.influence_grid_account --bonus-share benchmarks/results/bonus_share/PredatorPrey3_alpha0.01_seed0.csv
@@ -33,7 +36,8 @@ from typing import Any
 import numpy as np
 
 from sb3_scic.common.atomic_files import atomic_write_text
-from sb3_scic.experiments.grids import default_eval_episodes
+from sb3_scic.experiments.grids import default_eval_episodes, group_label
+from sb3_scic.experiments.methods import METHODS
 from sb3_scic.experiments.run import read_csv
 from sb3_scic.experiments.stats import late_bonus_rows, late_mean
 
@@ -253,6 +257,91 @@ def account(grid_dir: pathlib.Path, args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
+#: The columns of :func:`runs_table`, each with what it shows.
+TABLE_COLUMNS = (
+    ("Run", "task, arm, seed"),
+    ("Steps", "env steps reached (an unfinished run is marked *)"),
+    ("Final", "greedy return at the last evaluation"),
+    ("Last 10 %", "mean greedy return over the evaluations of the last 10 % of the steps reached"),
+    ("Training-mean", "mean return of the last up-to-1000 training episodes at the last evaluation"),
+    ("CI sum, start / last 10 %", "CI in nats summed over the other agents when the bonus starts / over the last 10 %"),
+    ("Bonus / extrinsic, last 10 %", "the bonus summed over updates over the summed |extrinsic reward|, in %"),
+    ("CI inside / outside view", "median CI of pairs inside / outside the view radius from --view-from steps on, and "
+                                 "the median of their ratio"),
+    ("Against MADDPG", "mean difference of the greedy curves over their common points, and the share of "
+                       "differences from --compare-from steps on within two standard errors"),
+)
+
+
+def _number(value: float | None, digits: int = 2) -> str:
+    """A figure with ``digits`` significant digits (small CI and bonus values span several decades)."""
+    if value is None:
+        return ""
+    return f"{value:.{digits}g}"
+
+
+def _run_row(entry: dict[str, Any]) -> list[str]:
+    steps = f"{entry['steps_reached'] / 1000:g}k" + ("" if entry["finished"] else "*")
+    task = entry["task"].split("/")[-1].removesuffix("-v0")
+    cells = [
+        f"{task}, {group_label(entry['method'], entry['alpha'] if entry['method'] != REFERENCE_METHOD else None)}, "
+        f"seed {entry['seed']}",
+        steps,
+        f"{entry['final_greedy_return']:.2f}",
+        f"{entry['greedy_mean_last_10_percent']:.2f}",
+        f"{entry['final_training_mean_return']:.2f}",
+    ]
+    bonus = entry.get("bonus", {})
+    if bonus.get("started"):
+        cells.append(f"{_number(bonus['ci_sum_at_start'])} / {_number(bonus['ci_sum_last_10_percent'])}")
+        cells.append(f"{_number(100 * bonus['ratio_last_10_percent'])} %")
+        view = bonus.get("view")
+        cells.append(
+            f"{_number(view['median_inside'])} / {_number(view['median_outside'])} "
+            f"(ratio {_number(view['median_ratio'])})" if view else ""
+        )
+    else:
+        cells += ["", "", ""]
+    against = entry.get("against_reference")
+    if against is None:
+        cells.append("reference" if entry["method"] == REFERENCE_METHOD else "")
+    else:
+        within = against["share_within_two_errors"]
+        share = "" if within is None else f", {100 * within:.0f} % within 2 SE"
+        cells.append(f"{against['mean_difference']:+.2f}{share}")
+    return cells
+
+
+def runs_table(result: dict[str, Any]) -> str:
+    """
+    The per-run figures of an account as a markdown table.
+
+    :param result: what :func:`account` returns (or its JSON read back)
+    :return: the markdown: a legend of the columns, then one row per run, grouped by task, then arm, then seed
+    """
+    methods = list(METHODS)
+
+    def order(entry: dict[str, Any]) -> tuple[bool, bool, int, float, int]:
+        # PredatorPrey3, where SCIC can act, before its control; the reference first, then the registry's order.
+        return (entry["task"].split("/")[-1] != "PredatorPrey3-v0", entry["method"] != REFERENCE_METHOD,
+                methods.index(entry["method"]), entry["alpha"], entry["seed"])
+
+    lines = [
+        "## Influence grid: per-run account",
+        "",
+        f"Computed by `python -m benchmarks.influence_grid_account` from `{result['grid_dir']}`. Greedy return: the "
+        "team mean summed over the 25-step episode, each point the mean over the grid's greedy episodes.",
+        "",
+        *(f"- {title}: {meaning}" for title, meaning in TABLE_COLUMNS),
+        "",
+        "| " + " | ".join(title for title, _ in TABLE_COLUMNS) + " |",
+        "|" + "---|" * len(TABLE_COLUMNS),
+    ]
+    for entry in sorted(result["runs"].values(), key=order):
+        lines.append("| " + " | ".join(_run_row(entry)) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--grid-dir", type=pathlib.Path, default=GRID_DIR)
@@ -263,12 +352,15 @@ def main() -> None:
     parser.add_argument("--bonus-share", type=pathlib.Path, default=None, help="a benchmarks.bonus_share CSV")
     parser.add_argument("--window", type=int, nargs=2, default=[150_000, 200_000])
     parser.add_argument("--out", type=pathlib.Path, default=GRID_DIR.parents[1] / "account.json")
+    parser.add_argument("--table", type=pathlib.Path, default=GRID_DIR.parents[1] / "account_runs.md",
+                        help="where to write the per-run markdown table")
     args = parser.parse_args()
     if not args.grid_dir.is_dir():
         raise SystemExit(f"--grid-dir must be a grid's run folder, got {args.grid_dir}")
     result = account(args.grid_dir.resolve(), args)
     atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
-    print(f"wrote {args.out}")
+    atomic_write_text(args.table, runs_table(result))
+    print(f"wrote {args.out} and {args.table}")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.influence_grid_account import account
+from benchmarks.influence_grid_account import account, runs_table
 from sb3_scic.experiments.stats import grid_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,3 +42,8 @@ def test_committed_influence_account_is_recomputed_from_the_committed_csvs() -> 
     started = {path.parent.name for path in (ROOT / committed["grid_dir"]).glob("*/run.json")}
     assert set(committed["runs"]) == started
 
+
+
+def test_committed_per_run_table_is_rendered_from_the_committed_account() -> None:
+    committed = json.loads((RESULTS / "influence_grid" / "account.json").read_text())
+    assert (RESULTS / "influence_grid" / "account_runs.md").read_text() == runs_table(committed)

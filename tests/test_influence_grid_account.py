@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from grid_folders import write_run
 
-from benchmarks.influence_grid_account import arm_summary, bonus_summary, curve_comparison
+from benchmarks.influence_grid_account import arm_summary, bonus_summary, curve_comparison, runs_table
 from sb3_scic.experiments.run import read_csv
 from sb3_scic.experiments.stats import final_bonus_ratio, load_curves
 
@@ -51,6 +51,42 @@ def test_an_arm_summary_spreads_over_its_finished_seeds_only() -> None:
     # No run has reached the comparison's start: no share is made up from nothing.
     assert "curve_share_within_two_errors" not in summary and "view_median_ratio" not in summary
     assert arm_summary([_entry(0, False, 1.0)]) == {"seeds_finished": []}
+
+
+def _table_entry(task: str, method: str, alpha: float, seed: int, **extra: Any) -> dict[str, Any]:
+    return {"task": f"sb3_scic/{task}-v0", "method": method, "alpha": alpha, "seed": seed, "finished": True,
+            "steps_reached": 1_000_000.0, "final_greedy_return": 46.1, "greedy_mean_last_10_percent": 43.125,
+            "final_training_mean_return": -6.111, **extra}
+
+
+def test_the_runs_table_orders_runs_and_formats_each_figure() -> None:
+    bonus = {"started": True, "ci_sum_at_start": 0.0216, "ci_sum_last_10_percent": 0.00384,
+             "ratio_last_10_percent": 2.43e-5,
+             "view": {"median_inside": 0.0161, "median_outside": 0.00108, "median_ratio": 14.94}}
+    against = {"mean_difference": 0.684, "share_within_two_errors": 0.991}
+    runs = {
+        "line": _table_entry("Line3", "maddpg", 0.01, 0),
+        "literal": _table_entry("PredatorPrey3", "scic_literal", 0.01, 0, bonus={"started": False},
+                                against_reference={"mean_difference": -2.0, "share_within_two_errors": None}),
+        "scic1": _table_entry("PredatorPrey3", "scic_maddpg", 0.01, 1, bonus=bonus, against_reference=against,
+                              finished=False, steps_reached=150_000.0),
+        "scic0": _table_entry("PredatorPrey3", "scic_maddpg", 0.01, 0, bonus=bonus, against_reference=against),
+        "maddpg": _table_entry("PredatorPrey3", "maddpg", 0.01, 0),
+    }
+    rows = [line for line in runs_table({"grid_dir": "g", "runs": runs}).splitlines() if line.startswith("| ")][1:]
+    # PredatorPrey3 before Line3, the reference first within a task, then SCIC before the literal estimator, by seed.
+    assert [row.split(" | ")[0] for row in rows] == [
+        "| PredatorPrey3, MADDPG, seed 0",
+        "| PredatorPrey3, SCIC-MADDPG, alpha=0.01, seed 0",
+        "| PredatorPrey3, SCIC-MADDPG, alpha=0.01, seed 1",
+        "| PredatorPrey3, SCIC-MADDPG (literal), alpha=0.01, seed 0",
+        "| Line3, MADDPG, seed 0",
+    ]
+    assert rows[0].endswith("| 1000k | 46.10 | 43.12 | -6.11 |  |  |  | reference |")
+    assert rows[2] == ("| PredatorPrey3, SCIC-MADDPG, alpha=0.01, seed 1 | 150k* | 46.10 | 43.12 | -6.11 | 0.022 / 0.0038 "
+                       "| 0.0024 % | 0.016 / 0.0011 (ratio 15) | +0.68, 99 % within 2 SE |")
+    # A bonus that never started and a run short of the comparison's start leave their cells empty.
+    assert rows[3].endswith("| -6.11 |  |  |  | -2.00 |")
 
 
 def test_the_account_and_the_table_average_the_same_late_bonus_rows(tmp_path: Path) -> None:
