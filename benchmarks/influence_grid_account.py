@@ -36,10 +36,9 @@ from typing import Any
 import numpy as np
 
 from sb3_scic.common.atomic_files import atomic_write_text
-from sb3_scic.experiments.grids import default_eval_episodes, group_label
-from sb3_scic.experiments.methods import METHODS
+from sb3_scic.experiments.grids import default_eval_episodes
 from sb3_scic.experiments.run import read_csv
-from sb3_scic.experiments.stats import late_bonus_rows, late_mean
+from sb3_scic.experiments.stats import late_bonus_rows, late_mean, load_grid_info
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 GRID_DIR = ROOT / "benchmarks" / "results" / "influence_grid" / "runs" / "influence"
@@ -201,6 +200,7 @@ def account(grid_dir: pathlib.Path, args: argparse.Namespace) -> dict[str, Any]:
         evaluations = read_csv(folder / "evaluations.csv")
         entry: dict[str, Any] = {
             "task": record["task"],
+            "group": record["group"],
             "method": record["method"],
             "alpha": record["alpha"],
             "seed": record["seed"],
@@ -231,9 +231,14 @@ def account(grid_dir: pathlib.Path, args: argparse.Namespace) -> dict[str, Any]:
     config = {key: getattr(args, key) for key in CONFIG_KEYS}
     if config["bonus_share"] is not None:
         config["bonus_share"] = _relative(config["bonus_share"])
+    # The grid's own panel and legend order (grid.json, then any run it does not list), which the per-run table
+    # follows.
+    info = load_grid_info(grid_dir, [])
     result: dict[str, Any] = {
         "grid_dir": _relative(grid_dir),
         "config": config,
+        "tasks": list(dict.fromkeys([*info.tasks, *(entry["task"] for entry in runs.values())])),
+        "groups": list(dict.fromkeys([*info.groups, *(entry["group"] for entry in runs.values())])),
         "runs": {name: {k: v for k, v in entry.items() if not k.startswith("_")} for name, entry in runs.items()},
     }
     arms: dict[str, list[dict[str, Any]]] = {}
@@ -273,10 +278,8 @@ TABLE_COLUMNS = (
 )
 
 
-def _number(value: float | None, digits: int = 2) -> str:
+def _number(value: float, digits: int = 2) -> str:
     """A figure with ``digits`` significant digits (small CI and bonus values span several decades)."""
-    if value is None:
-        return ""
     return f"{value:.{digits}g}"
 
 
@@ -284,8 +287,7 @@ def _run_row(entry: dict[str, Any]) -> list[str]:
     steps = f"{entry['steps_reached'] / 1000:g}k" + ("" if entry["finished"] else "*")
     task = entry["task"].split("/")[-1].removesuffix("-v0")
     cells = [
-        f"{task}, {group_label(entry['method'], entry['alpha'] if entry['method'] != REFERENCE_METHOD else None)}, "
-        f"seed {entry['seed']}",
+        f"{task}, {entry['group']}, seed {entry['seed']}",
         steps,
         f"{entry['final_greedy_return']:.2f}",
         f"{entry['greedy_mean_last_10_percent']:.2f}",
@@ -317,14 +319,13 @@ def runs_table(result: dict[str, Any]) -> str:
     The per-run figures of an account as a markdown table.
 
     :param result: what :func:`account` returns (or its JSON read back)
-    :return: the markdown: a legend of the columns, then one row per run, grouped by task, then arm, then seed
+    :return: the markdown: a legend of the columns, then one row per run, by task and group in the grid's own
+        order (``tasks`` and ``groups`` of the account, from ``grid.json``), then by seed
     """
-    methods = list(METHODS)
+    tasks, groups = result["tasks"], result["groups"]
 
-    def order(entry: dict[str, Any]) -> tuple[bool, bool, int, float, int]:
-        # PredatorPrey3, where SCIC can act, before its control; the reference first, then the registry's order.
-        return (entry["task"].split("/")[-1] != "PredatorPrey3-v0", entry["method"] != REFERENCE_METHOD,
-                methods.index(entry["method"]), entry["alpha"], entry["seed"])
+    def order(entry: dict[str, Any]) -> tuple[int, int, int]:
+        return tasks.index(entry["task"]), groups.index(entry["group"]), entry["seed"]
 
     lines = [
         "## Influence grid: per-run account",

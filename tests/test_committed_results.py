@@ -43,7 +43,6 @@ def test_committed_influence_account_is_recomputed_from_the_committed_csvs() -> 
     assert set(committed["runs"]) == started
 
 
-
 def test_committed_per_run_table_is_rendered_from_the_committed_account() -> None:
     committed = json.loads((RESULTS / "influence_grid" / "account.json").read_text())
     assert (RESULTS / "influence_grid" / "account_runs.md").read_text() == runs_table(committed)

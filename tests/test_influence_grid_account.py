@@ -53,8 +53,12 @@ def test_an_arm_summary_spreads_over_its_finished_seeds_only() -> None:
     assert arm_summary([_entry(0, False, 1.0)]) == {"seeds_finished": []}
 
 
+GROUPS = {"maddpg": "MADDPG", "scic_maddpg": "SCIC-MADDPG, alpha=0.01", "scic_literal": "SCIC-MADDPG (literal), alpha=0.01"}
+
+
 def _table_entry(task: str, method: str, alpha: float, seed: int, **extra: Any) -> dict[str, Any]:
-    return {"task": f"sb3_scic/{task}-v0", "method": method, "alpha": alpha, "seed": seed, "finished": True,
+    return {"task": f"sb3_scic/{task}-v0", "group": GROUPS[method], "method": method, "alpha": alpha, "seed": seed,
+            "finished": True,
             "steps_reached": 1_000_000.0, "final_greedy_return": 46.1, "greedy_mean_last_10_percent": 43.125,
             "final_training_mean_return": -6.111, **extra}
 
@@ -73,8 +77,9 @@ def test_the_runs_table_orders_runs_and_formats_each_figure() -> None:
         "scic0": _table_entry("PredatorPrey3", "scic_maddpg", 0.01, 0, bonus=bonus, against_reference=against),
         "maddpg": _table_entry("PredatorPrey3", "maddpg", 0.01, 0),
     }
-    rows = [line for line in runs_table({"grid_dir": "g", "runs": runs}).splitlines() if line.startswith("| ")][1:]
-    # PredatorPrey3 before Line3, the reference first within a task, then SCIC before the literal estimator, by seed.
+    # The grid's order: its tasks as grid.json lists them, then its groups in legend order, then the seeds.
+    order = {"tasks": ["sb3_scic/PredatorPrey3-v0", "sb3_scic/Line3-v0"], "groups": list(GROUPS.values())}
+    rows = [line for line in runs_table({"grid_dir": "g", "runs": runs, **order}).splitlines() if line.startswith("| ")][1:]
     assert [row.split(" | ")[0] for row in rows] == [
         "| PredatorPrey3, MADDPG, seed 0",
         "| PredatorPrey3, SCIC-MADDPG, alpha=0.01, seed 0",
