@@ -5,6 +5,8 @@
 # unfinished ones resume from their checkpoints.
 #   bash scripts/study.sh                 # the influence grid, both cores
 #   GRID=quick MAX_CONCURRENT=1 bash scripts/study.sh
+#   STUDY_RUN=PredatorPrey3_maddpg_seed4 bash scripts/study.sh --seeds 5   # one run, outside Ray (see
+#                                                 # scripts/train_study_run.py: only a run no grid command will start)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
@@ -22,5 +24,8 @@ fi
 [ -x "$study/.venv/bin/python" ] || bash "$study/scripts/setup.sh"
 cd "$study"
 export OMP_NUM_THREADS=1
+if [ -n "${STUDY_RUN:-}" ]; then
+    exec nice -n 10 .venv/bin/python "$root/scripts/train_study_run.py" "$STUDY_RUN" --grid "$grid" --out "$out" "$@"
+fi
 exec nice -n 10 .venv/bin/python -m sb3_scic.experiments run --grid "$grid" --out "$out" \
     --max-concurrent "${MAX_CONCURRENT:-2}" "$@"

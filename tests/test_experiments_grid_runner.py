@@ -4,8 +4,10 @@ files, falls back from a damaged checkpoint, keeps disk small, refuses bad input
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import pickle
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -292,3 +294,36 @@ def test_interrupted_grid_exits_non_zero_and_says_how_to_resume(
     argv = ["run", "--tasks", "Navigation3", "--methods", "maddpg", "--seeds", "1", "--out", str(tmp_path)]
     assert main(argv) == INTERRUPTED
     assert "re-run the same command to resume" in capsys.readouterr().err
+
+
+def _study_run_script() -> ModuleType:
+    """``scripts/train_study_run.py`` as a module (``scripts`` is not a package)."""
+    path = Path(__file__).resolve().parent.parent / "scripts" / "train_study_run.py"
+    spec = importlib.util.spec_from_file_location("train_study_run", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_one_run_trained_outside_the_grid_is_the_grids_own_run(
+    tmp_path: Path, in_process: list[list[str]], capsys: pytest.CaptureFixture[str]
+) -> None:
+    script = _study_run_script()
+    args = ["--tasks", "Navigation3", "--methods", "maddpg", "--seeds", "2", "--timesteps", "400"]
+    args += ["--eval-freq", "100", "--checkpoint-freq", "200", "--eval-episodes", "2"]
+    args += ["--hyperparams", '{"batch_size": 32, "learning_starts": 100, "train_freq": 100}']
+    alone, by_grid = tmp_path / "alone", tmp_path / "grid"
+    assert script.main(["Navigation3_maddpg_seed1", *args, "--out", str(alone)]) == 0
+    # The grid then trains only the other seed, and seed 1's files are those the grid writes for it.
+    assert main(["run", *args, "--out", str(alone)]) == 0
+    assert in_process == [["Navigation3_maddpg_seed0"]]
+    assert main(["run", *args, "--out", str(by_grid)]) == 0
+    for name in ("evaluations.csv", "episodes.csv"):
+        files = [out / "runs" / "custom" / "Navigation3_maddpg_seed1" / name for out in (alone, by_grid)]
+        assert rows(files[0]) == rows(files[1]) and len(rows(files[0])) > 2
+    capsys.readouterr()
+    assert script.main(["Navigation3_maddpg_seed1", *args, "--out", str(alone)]) == 2
+    assert "is finished" in capsys.readouterr().err
+    assert script.main(["Navigation3_maddpg_seed7", *args, "--out", str(alone)]) == 2
+    assert "has no run 'Navigation3_maddpg_seed7'" in capsys.readouterr().err
