@@ -39,7 +39,8 @@ def main(argv: list[str]) -> int:
     args = _parser().parse_args(["run", *rest])
     grid = _grid(args)
     checkpoint_freq = grid.checkpoint_freq if args.checkpoint_freq is None else args.checkpoint_freq
-    # The settings the grid's command builds from the same arguments; run_state refuses a folder of others.
+    # The settings the grid's command builds from the same arguments (written out here: the pinned checkout
+    # has no function of its own for them); run_state refuses a folder trained with others.
     settings = RunSettings(
         args.eval_freq,
         check_steps("checkpoint_freq", checkpoint_freq),
