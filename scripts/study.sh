@@ -5,8 +5,8 @@
 # unfinished ones resume from their checkpoints.
 #   bash scripts/study.sh                 # the influence grid, both cores
 #   GRID=quick MAX_CONCURRENT=1 bash scripts/study.sh
-#   STUDY_RUN=PredatorPrey3_maddpg_seed4 bash scripts/study.sh --seeds 5   # one run, outside Ray (see
-#                                                 # scripts/train_study_run.py: only a run no grid command will start)
+#   STUDY_RUN=PredatorPrey3_maddpg_seed4 bash scripts/study.sh --seeds 5
+#     one run of the grid, outside Ray (scripts/train_study_run.py), for a run no grid command now will start
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD

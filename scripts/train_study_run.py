@@ -37,6 +37,10 @@ def main(argv: list[str]) -> int:
         return 2
     run_id, rest = argv[0], argv[1:]
     args = _parser().parse_args(["run", *rest])
+    # The grid's trainable uses one torch thread; a run with more would not be the grid's run.
+    if getattr(args, "num_threads", 1) != 1:
+        print(f"error: --num-threads must be 1 here (the grid's runs use one thread), got {args.num_threads}", file=sys.stderr)
+        return 2
     grid = _grid(args)
     checkpoint_freq = grid.checkpoint_freq if args.checkpoint_freq is None else args.checkpoint_freq
     # The settings the grid's command builds from the same arguments (written out here: the pinned checkout

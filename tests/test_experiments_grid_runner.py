@@ -327,3 +327,5 @@ def test_one_run_trained_outside_the_grid_is_the_grids_own_run(
     assert "is finished" in capsys.readouterr().err
     assert script.main(["Navigation3_maddpg_seed7", *args, "--out", str(alone)]) == 2
     assert "has no run 'Navigation3_maddpg_seed7'" in capsys.readouterr().err
+    assert script.main(["Navigation3_maddpg_seed0", *args, "--num-threads", "2", "--out", str(by_grid)]) == 2
+    assert "--num-threads must be 1" in capsys.readouterr().err
