@@ -1,0 +1,29 @@
+!!python/object/apply:collections.OrderedDict
+- - - alpha
+    - 0.01
+  - - checkpoint_freq
+    - 50000
+  - - eval_episodes
+    - null
+  - - eval_freq
+    - 5000
+  - - eval_seed
+    - 1000000
+  - - grid
+    - influence
+  - - hyperparams
+    - {}
+  - - keep_replay_buffer
+    - false
+  - - method
+    - scic_literal
+  - - method_hyperparams
+    - {}
+  - - overrides
+    - null
+  - - seed
+    - 4
+  - - task
+    - sb3_scic/PredatorPrey3-v0
+  - - timesteps
+    - 1000000

@@ -1,0 +1,44 @@
+!!python/object/apply:collections.OrderedDict
+- - - alpha
+    - 0.01
+  - - batch_size
+    - 1024
+  - - buffer_size
+    - 1000000
+  - - critic_learning_rate
+    - 0.001
+  - - env_kwargs
+    - max_cycles: 25
+  - - estimator_preset
+    - literal
+  - - exploration_std
+    - 0.1
+  - - gamma
+    - 0.95
+  - - gradient_steps
+    - 1
+  - - intervention
+    - uniform
+  - - learning_rate
+    - 0.001
+  - - learning_starts
+    - 25600
+  - - max_grad_norm
+    - 0.5
+  - - mi_estimator
+    - mine
+  - - n_envs
+    - 1
+  - - n_samples
+    - 64
+  - - n_timesteps
+    - 2000000.0
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=[64, 64])
+  - - tau
+    - 0.01
+  - - train_freq
+    - - 1
+      - episode
