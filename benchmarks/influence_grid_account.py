@@ -9,6 +9,8 @@ seed; this script computes those from the run folders alone and writes them as J
   alpha) when the bonus starts and over the last 10 % of the steps reached, the bonus / extrinsic ratio and the
   CI sum at chosen steps, the ratio over that last 10 %, and (tasks with a view radius) the median CI of pairs
   inside and outside the view from ``--view-from`` steps on, with the percentiles of their ratio;
+- per literal-estimator run against the faithful run of its task, seed and alpha: its CI sum over the faithful
+  one's at the chosen steps both reached, and over the last 10 % when both reached the same steps;
 - per SCIC run against the reference run of its seed: the mean and largest difference of the greedy curves
   over their common evaluation points, and the share of differences from ``--compare-from`` steps on within one
   and two standard errors of a difference of two means (each point's ``std_return`` over sqrt(episodes));
@@ -45,6 +47,8 @@ GRID_DIR = ROOT / "benchmarks" / "results" / "influence_grid" / "runs" / "influe
 #: The options the figures depend on, recorded in the JSON so that it can be recomputed.
 CONFIG_KEYS = ("ratio_at", "view_from", "compare_from", "train_mean_at", "bonus_share", "window")
 REFERENCE_METHOD = "maddpg"
+#: The literal estimator's runs are compared with the faithful estimator's of the same task, seed and alpha.
+LITERAL_METHOD, FAITHFUL_METHOD = "scic_literal", "scic_maddpg"
 
 
 def _finite(values: list[float]) -> list[float]:
@@ -140,6 +144,26 @@ def window_summary(rows: list[dict[str, float]], step_key: str, window: tuple[in
     }
 
 
+def ci_sum_over_faithful(literal: dict[str, Any], faithful: dict[str, Any]) -> dict[str, Any] | None:
+    """
+    How many times the literal estimator's CI sum is the faithful one's, on two runs of the same task, seed and
+    alpha.
+
+    :param literal: the literal run's entry (of :func:`account`)
+    :param faithful: the faithful run's entry
+    :return: the ratio at each step of ``ratio_at`` both reached and, when both reached the same steps, over the
+        last 10 % of them; ``None`` while either bonus has not started
+    """
+    lit, fai = literal.get("bonus", {}), faithful.get("bonus", {})
+    if not (lit.get("started") and fai.get("started")):
+        return None
+    at = {step: value / fai["ci_sum_at"][step] for step, value in lit["ci_sum_at"].items() if step in fai["ci_sum_at"]}
+    # The last 10 % of two runs at different steps are different windows, so that ratio waits for both to meet.
+    same_steps = literal["steps_reached"] == faithful["steps_reached"]
+    last = lit["ci_sum_last_10_percent"] / fai["ci_sum_last_10_percent"] if same_steps else None
+    return {"at": at, "last_10_percent": last}
+
+
 def _spread(values: list[float]) -> dict[str, float]:
     return {"min": float(min(values)), "mean": float(np.mean(values)), "max": float(max(values))}
 
@@ -167,6 +191,13 @@ def arm_summary(entries: list[dict[str, Any]]) -> dict[str, Any]:
         if views:
             for key in ("median_inside", "median_outside", "median_ratio", "share_inside_larger"):
                 summary[f"view_{key}"] = _spread([view[key] for view in views])
+    over = [entry["ci_sum_over_faithful"] for entry in done if entry.get("ci_sum_over_faithful")]
+    if over:
+        steps = sorted(set.intersection(*(set(o["at"]) for o in over)))
+        summary["ci_sum_over_faithful_at"] = {str(step): _spread([o["at"][step] for o in over]) for step in steps}
+        last = [o["last_10_percent"] for o in over if o["last_10_percent"] is not None]
+        if last:
+            summary["ci_sum_over_faithful_last_10_percent"] = _spread(last)
     against = [entry["against_reference"] for entry in done if "against_reference" in entry]
     if against:
         summary["curve_mean_difference"] = _spread([a["mean_difference"] for a in against])
@@ -219,7 +250,13 @@ def account(grid_dir: pathlib.Path, args: argparse.Namespace) -> dict[str, Any]:
             entry["bonus"] = bonus_summary(read_csv(folder / "bonus.csv"), record["alpha"], args.ratio_at, args.view_from)
         runs[folder.name] = entry
     references = {(r["task"], r["seed"]): r for r in runs.values() if r["method"] == REFERENCE_METHOD}
+    faithful = {(r["task"], r["seed"], r["alpha"]): r for r in runs.values() if r["method"] == FAITHFUL_METHOD}
     for entry in runs.values():
+        twin = faithful.get((entry["task"], entry["seed"], entry["alpha"]))
+        if entry["method"] == LITERAL_METHOD and twin is not None:
+            ratio = ci_sum_over_faithful(entry, twin)
+            if ratio is not None:
+                entry["ci_sum_over_faithful"] = ratio
         reference = references.get((entry["task"], entry["seed"]))
         if entry["method"] != REFERENCE_METHOD and reference is not None:
             entry["against_reference"] = curve_comparison(

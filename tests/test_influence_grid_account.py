@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from grid_folders import write_run
 
-from benchmarks.influence_grid_account import arm_summary, bonus_summary, curve_comparison, runs_table
+from benchmarks.influence_grid_account import arm_summary, bonus_summary, ci_sum_over_faithful, curve_comparison, runs_table
 from sb3_scic.experiments.run import read_csv
 from sb3_scic.experiments.stats import final_bonus_ratio, load_curves
 
@@ -51,6 +51,29 @@ def test_an_arm_summary_spreads_over_its_finished_seeds_only() -> None:
     # No run has reached the comparison's start: no share is made up from nothing.
     assert "curve_share_within_two_errors" not in summary and "view_median_ratio" not in summary
     assert arm_summary([_entry(0, False, 1.0)]) == {"seeds_finished": []}
+
+
+def _estimator_run(steps: float, ci_at: dict[int, float], ci_last: float, started: bool = True) -> dict[str, Any]:
+    bonus = {"started": started, "ci_sum_at": ci_at, "ci_sum_last_10_percent": ci_last} if started else {"started": False}
+    return {"steps_reached": steps, "bonus": bonus}
+
+
+def test_the_literal_ci_sum_is_divided_by_the_faithful_one_of_the_same_steps() -> None:
+    literal = _estimator_run(1000.0, {400: 6.0, 600: 1.0}, ci_last=3.0)
+    faithful = _estimator_run(1000.0, {400: 2.0, 600: 4.0, 900: 1.0}, ci_last=0.5)
+    # Only the steps both reached; the last 10 % of both runs is the same window.
+    assert ci_sum_over_faithful(literal, faithful) == {"at": {400: 3.0, 600: 0.25}, "last_10_percent": 6.0}
+    # A faithful run still short of the literal one's steps has another last-10 % window: no ratio for it yet.
+    assert ci_sum_over_faithful(literal, _estimator_run(600.0, {400: 2.0}, ci_last=0.5)) == {
+        "at": {400: 3.0}, "last_10_percent": None}
+    assert ci_sum_over_faithful(literal, _estimator_run(1000.0, {}, 0.0, started=False)) is None
+    # Over an arm: per step and over the last 10 %, finished runs only.
+    runs = [dict(_entry(seed, True, 0.0), ci_sum_over_faithful={"at": {400: r}, "last_10_percent": 2 * r})
+            for seed, r in enumerate([3.0, 9.0])]
+    summary = arm_summary([*runs, dict(_entry(2, False, 0.0), ci_sum_over_faithful={"at": {400: 99.0},
+                                                                                    "last_10_percent": None})])
+    assert summary["ci_sum_over_faithful_at"] == {"400": {"min": 3.0, "mean": 6.0, "max": 9.0}}
+    assert summary["ci_sum_over_faithful_last_10_percent"] == {"min": 6.0, "mean": 12.0, "max": 18.0}
 
 
 GROUPS = {"maddpg": "MADDPG", "scic_maddpg": "SCIC-MADDPG, alpha=0.01", "scic_literal": "SCIC-MADDPG (literal), alpha=0.01"}
