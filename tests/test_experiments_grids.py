@@ -139,7 +139,7 @@ def test_pmic_protocol_grid_is_the_regime_study() -> None:
         ]
         for seed in range(5)
     )
-    assert PMIC_PROTOCOL_ALPHA == 5.0
+    assert PMIC_PROTOCOL_ALPHA == 0.1
     grid = GRIDS["pmic_protocol"]
     assert grid.reference() == "MADDPG (PMIC protocol)"
     assert (grid.eval_freq, grid.checkpoint_freq) == (20_000, 100_000)

@@ -82,12 +82,12 @@ INFLUENCE_LINE_STEPS = 300_000
 # The study in PMIC's release protocol (zoo_configs/*_pmic_protocol.yml): MADDPG there is far weaker than under
 # Algorithm 1 (PMIC's release logs about 7 at 1M steps in its metric, this project's Algorithm-1 MADDPG 46-54),
 # and the intrinsic-reward papers measured their gains against that baseline. PMIC_PROTOCOL_ALPHA is chosen for
-# a bonus of 5-20 % of the extrinsic reward at 500k steps: under Algorithm 1 at alpha 0.01 the faithful bonus
-# per step was 2.0e-5 at 500k (r_in 2.0e-3 nats; benchmarks/results/influence_grid, PredatorPrey3 seed 0's
-# bonus.csv), and the release's MADDPG earns about 0.14 per step there (3.47 per episode), so alpha 5 gives
-# about 7 % if r_in is of the same order in this regime. It is also the influence grid's large alpha, so the
-# two regimes compare at one alpha; the grid's own bonus.csv files say what the share is.
-PMIC_PROTOCOL_ALPHA = 5.0
+# a bonus of 5-20 % of the extrinsic reward at 500k steps, measured in this regime: the grid's SCIC-MADDPG run at
+# alpha 0.01 (seed 0) had a bonus of 1.03, 0.95 and 0.70 % of the extrinsic reward per step at 460k, 480k and
+# 500k (its bonus.csv; r_in about 0.07-0.10 nats per agent and step, 40 times the 2e-3 of Algorithm 1's
+# PredatorPrey3 runs, while the extrinsic reward per step is 0.097). The bonus is linear in alpha for a fixed
+# policy, so alpha 0.1 gives about 9 %. The runs' own bonus.csv files say what the share became.
+PMIC_PROTOCOL_ALPHA = 0.1
 PMIC_PROTOCOL_STEPS = 2_000_000
 # 100 greedy episodes every 20k steps: 100 points per 2M-step run, 12.5 % more env steps than training alone.
 PMIC_PROTOCOL_EVAL_FREQ = 20_000
