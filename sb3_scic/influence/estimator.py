@@ -96,6 +96,8 @@ FLAT_KEYWORDS: dict[str, tuple[tuple[str, str], ...]] = {
     "heldout_size": (("action_validation", "heldout_size"),),
     "decay_validation_interval": (("action_validation", "interval"),),
     "max_forward_model_weight_decay": (("action_validation", "max_decay"),),
+    "action_validation_reference": (("action_validation", "reference"),),
+    "decay_validation_significance": (("action_validation", "significance"),),
     "chunk_size": (("monte_carlo", "chunk_size"),),
     "clip_at_zero": (("monte_carlo", "clip_at_zero"),),
 }
@@ -213,7 +215,7 @@ class CausalInfluenceEstimator(nn.Module):
     - ``mine``: ``statistics_net_arch``, ``activation_fn``, ``statistics_learning_rate``, ``mine_batch_size``,
       ``mine_moving_average_rate``, ``statistics_residual_features``
     - ``action_validation``: ``heldout_fraction``, ``heldout_size``, ``decay_validation_interval``,
-      ``max_forward_model_weight_decay``
+      ``max_forward_model_weight_decay``, ``action_validation_reference``, ``decay_validation_significance``
     - ``monte_carlo``: ``chunk_size``, ``clip_at_zero``
 
     All networks, the normalisation statistics and the MINE moving average are submodules or buffers,
@@ -387,6 +389,7 @@ class CausalInfluenceEstimator(nn.Module):
         action_pool: th.Tensor | None = None,
         context: th.Tensor | None = None,
         heldout: th.Tensor | None = None,
+        behaviour_actions: th.Tensor | None = None,
     ) -> dict[str, float]:
         """
         One gradient step of the forward models and, for ``"mine"``, of the statistics networks.
@@ -405,11 +408,14 @@ class CausalInfluenceEstimator(nn.Module):
             decides. A host that knows how its transitions are grouped should hold out whole groups
             (:func:`sb3_scic.influence.action_validation.heldout_groups` of episode or buffer-block ids, as SCIC
             does): a fitted transition makes its held-out neighbours of the same episode predictable.
+        :param behaviour_actions: The behaviour policy's actions before exploration noise ``(B, N, action_dim)``,
+            NaN for transitions of a state-independent behaviour (uniform warm-up actions); required by held-out
+            validation against same-state draws (``action_validation_reference="same_state"``), else unused.
         :return: Scalars to log: ``forward_model_nll`` (mean over pairs, summed over target dimensions),
             ``forward_model_mse`` and ``forward_model_std`` (normalised units; absent when every transition of
             the batch is held out), with held-out validation ``forward_model_action_decay`` (mean over pairs)
             and, once validated, ``forward_model_heldout_action_gain`` (mean held-out NLL gain of the recorded
-            over shuffled actions, nats), and for ``"mine"``
+            over the reference actions, nats), and for ``"mine"``
             ``mine_bound`` (pooled Donsker-Varadhan bound, mean over pairs), ``mine_loss`` and
             ``mine_log_moving_average`` (mean over pairs).
         """
@@ -421,12 +427,14 @@ class CausalInfluenceEstimator(nn.Module):
             context = self._check_context(context, batch_size)
         if heldout is not None:
             heldout = self._check_heldout(heldout, batch_size)
+        if behaviour_actions is not None:
+            behaviour_actions = self._check_behaviour_actions(behaviour_actions, batch_size)
         if self.intervention == "buffer":
             action_pool = actions if action_pool is None else self._check_action_pool(action_pool)
 
         forward_model = self.forward_model
         forward_model.update_normalization(obs, forward_model.select_target(next_obs))
-        info = self._train_forward_model(obs, actions, next_obs, context, heldout)
+        info = self._train_forward_model(obs, actions, next_obs, context, heldout, behaviour_actions)
         if self.mine_trainer is not None:
             info.update(self._train_statistics_network(obs, action_pool))
         return info
@@ -476,6 +484,7 @@ class CausalInfluenceEstimator(nn.Module):
         next_obs: th.Tensor,
         context: th.Tensor | None,
         heldout: th.Tensor | None = None,
+        behaviour_actions: th.Tensor | None = None,
     ) -> dict[str, float]:
         """One gradient step of the forward models on the transitions not held out; the decay validation."""
         generator = self._get_generator()
@@ -484,7 +493,7 @@ class CausalInfluenceEstimator(nn.Module):
         if validation is not None:
             if context is None:
                 context = th.zeros(obs.shape[0], self.forward_model.context_dim, device=obs.device)
-            obs, actions, next_obs, context = validation.hold_out(obs, actions, next_obs, context, heldout)
+            obs, actions, next_obs, context = validation.hold_out(obs, actions, next_obs, context, heldout, behaviour_actions)
             action_weight_decay = validation.action_weight_decay
         info = self.forward_model_trainer.step(obs, actions, next_obs, context, action_weight_decay, generator)
         if validation is not None:
@@ -518,7 +527,7 @@ class CausalInfluenceEstimator(nn.Module):
         return self._generator
 
     # --- input checks --------------------------------------------------------------------------------
-    def _as_tensor(self, value: Any, name: str) -> th.Tensor:
+    def _as_tensor(self, value: Any, name: str, allow_nan: bool = False) -> th.Tensor:
         if isinstance(value, np.ndarray):
             value = th.as_tensor(value)
         if not isinstance(value, th.Tensor):
@@ -526,7 +535,10 @@ class CausalInfluenceEstimator(nn.Module):
         if not (value.is_floating_point() or value.dtype in (th.bool, th.uint8, th.int8, th.int16, th.int32, th.int64)):
             raise ValueError(f"{name} must hold real numbers, got dtype {value.dtype}")
         value = value.to(self.device, th.float32 if not value.is_floating_point() else value.dtype)
-        if not th.isfinite(value).all():
+        if allow_nan:
+            if th.isinf(value).any():
+                raise ValueError(f"{name} contains infinite values")
+        elif not th.isfinite(value).all():
             raise ValueError(f"{name} contains NaN or infinite values")
         return value
 
@@ -563,6 +575,15 @@ class CausalInfluenceEstimator(nn.Module):
             shape = tuple(heldout.shape) if isinstance(heldout, th.Tensor) else type(heldout).__name__
             raise ValueError(f"heldout must be a bool tensor of shape ({batch_size},), got {shape}")
         return heldout.to(self.device)
+
+    def _check_behaviour_actions(self, behaviour_actions: Any, batch_size: int) -> th.Tensor:
+        behaviour = self._as_tensor(behaviour_actions, "behaviour_actions", allow_nan=True)
+        expected = (batch_size, self.n_agents, self.action_dim)
+        if tuple(behaviour.shape) != expected:
+            raise ValueError(f"behaviour_actions must have shape {expected}, got {tuple(behaviour.shape)}")
+        # NaN marks a state-independent behaviour; every other value must be a valid action.
+        self._check_action_values(behaviour[behaviour.isfinite()], "behaviour_actions")
+        return behaviour.to(th.float32)
 
     def _check_action_pool(self, action_pool: Any) -> th.Tensor:
         pool = self._as_tensor(action_pool, "action_pool")

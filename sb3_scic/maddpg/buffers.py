@@ -25,6 +25,8 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     :param rewards: ``(batch, n_agents)`` per-agent rewards
     :param indices: ``(batch,)`` flat buffer slot of each transition (``pos * n_envs + env``), so that
         per-transition caches (e.g. intrinsic-reward scores) can be kept beside the buffer
+    :param behaviour_actions: ``(batch, n_agents, act_dim)`` the behaviour policy's actions before exploration
+        noise (NaN for uniform warm-up actions), when the buffer stores them; else ``None``
     """
 
     observations: th.Tensor
@@ -33,6 +35,7 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     dones: th.Tensor
     rewards: th.Tensor
     indices: th.Tensor
+    behaviour_actions: th.Tensor | None = None
 
 
 class MultiAgentReplayBuffer(ReplayBuffer):
@@ -51,10 +54,16 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     :param n_envs: Number of parallel environments
     :param optimize_memory_usage: not supported for multi-agent buffers (kept for the SB3 signature)
     :param handle_timeout_termination: do not treat time-limit truncation as termination
+    :param store_behaviour_actions: also keep, per transition, the behaviour policy's action before exploration
+        noise (Box actions only), staged by the algorithm with :meth:`stage_behaviour_actions` before each
+        :meth:`add`; NaN where none was staged (uniform warm-up actions, which do not depend on the state).
+        A validation that compares recorded actions with other draws at the same state needs it
+        (:func:`sb3_scic.influence.action_validation.same_state_actions`).
     """
 
     agent_rewards: np.ndarray
     insertion_index: np.ndarray
+    behaviour_actions: np.ndarray | None
 
     def __init__(
         self,
@@ -65,6 +74,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         n_envs: int = 1,
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
+        store_behaviour_actions: bool = False,
     ) -> None:
         if optimize_memory_usage:
             raise ValueError("MultiAgentReplayBuffer does not support optimize_memory_usage=True")
@@ -84,6 +94,29 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         # beside the buffer compare it with what they saw, to notice slots overwritten by the ring buffer.
         self.insertion_index = np.full(self.buffer_size, -1, dtype=np.int64)
         self.n_added = 0
+        self.behaviour_actions = None
+        self._staged_behaviour: np.ndarray | None = None
+        if store_behaviour_actions:
+            if not isinstance(action_space, spaces.Box):
+                raise ValueError(
+                    f"store_behaviour_actions needs a Box action space (actions before noise), got {action_space}"
+                )
+            shape = (self.buffer_size, self.n_envs, self.n_agents, spec.action_dim)
+            self.behaviour_actions = np.full(shape, np.nan, dtype=np.float32)
+
+    def stage_behaviour_actions(self, behaviour_actions: np.ndarray) -> None:
+        """
+        The behaviour actions of the transitions the next :meth:`add` stores.
+
+        :param behaviour_actions: ``(n_envs, n_agents, act_dim)`` scaled actions before exploration noise, NaN
+            for a state-independent behaviour (uniform warm-up actions)
+        """
+        if self.behaviour_actions is None:
+            raise ValueError("this buffer was built without store_behaviour_actions=True")
+        expected = self.behaviour_actions.shape[1:]
+        if np.shape(behaviour_actions) != expected:
+            raise ValueError(f"behaviour_actions must have shape {expected}, got {np.shape(behaviour_actions)}")
+        self._staged_behaviour = np.asarray(behaviour_actions, dtype=np.float32)
 
     def add(
         self,
@@ -108,6 +141,10 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             self.agent_rewards[pos, env_idx] = agent_rewards
         self.insertion_index[pos] = self.n_added
         self.n_added += 1
+        if self.behaviour_actions is not None:
+            # Consumed by this add(): a transition nobody staged for is marked state-independent (NaN).
+            self.behaviour_actions[pos] = np.nan if self._staged_behaviour is None else self._staged_behaviour
+            self._staged_behaviour = None
         super().add(obs, next_obs, action, reward, done, infos)
 
     def _get_samples(  # type: ignore[override]
@@ -129,6 +166,9 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         assert isinstance(obs, np.ndarray) and isinstance(next_obs, np.ndarray)
         if not isinstance(self.action_space, spaces.MultiDiscrete):
             actions = actions.astype(np.float32, copy=False)
+        behaviour = None
+        if self.behaviour_actions is not None:
+            behaviour = self.to_torch(self.behaviour_actions[batch_inds, env_indices])
         # The networks are float32; an env with a float64 (or other) Box is sampled in their dtype.
         return MultiAgentReplayBufferSamples(
             observations=self.to_torch(obs.astype(np.float32, copy=False)),
@@ -137,6 +177,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             dones=self.to_torch(dones.reshape(-1, 1)),
             rewards=self.to_torch(rewards),
             indices=th.as_tensor(batch_inds * self.n_envs + env_indices, device=self.device),
+            behaviour_actions=behaviour,
         )
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:  # type: ignore[override]

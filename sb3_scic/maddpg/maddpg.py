@@ -269,7 +269,24 @@ class MADDPG(OffPolicyAlgorithm):
     ) -> tuple[np.ndarray, np.ndarray]:
         # Without the random warm-up the actors (and their noise) act from the first step; learning still
         # waits for learning_starts, which SB3 checks in learn().
-        return super()._sample_action(learning_starts if self.random_warmup else 0, action_noise, n_envs)
+        learning_starts = learning_starts if self.random_warmup else 0
+        buffer = self.replay_buffer
+        if not isinstance(buffer, MultiAgentReplayBuffer) or buffer.behaviour_actions is None:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        # OffPolicyAlgorithm._sample_action for a Box action space, keeping the action before its noise for
+        # the buffer (NaN during the uniform warm-up, whose actions do not depend on the state).
+        if self.num_timesteps < learning_starts:
+            scaled_action = self.policy.scale_action(np.array([self.action_space.sample() for _ in range(n_envs)]))
+            behaviour = np.full_like(scaled_action, np.nan)
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            unscaled_action, _ = self.predict(self._last_obs, deterministic=False)
+            scaled_action = self.policy.scale_action(unscaled_action)
+            behaviour = scaled_action.copy()
+        if action_noise is not None:
+            scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
+        buffer.stage_behaviour_actions(behaviour)
+        return self.policy.unscale_action(scaled_action), scaled_action
 
     def set_intrinsic_reward(self, hook: IntrinsicRewardHook | None) -> None:
         """

@@ -45,27 +45,42 @@ def collect_transitions(
     :param noise: standard deviation of the noise added to a model's actions (MADDPG's exploration noise)
     :return: ``obs``, ``actions`` and ``next_obs``, float32 tensors ``(T, N, ...)``
     """
+    return collect_transitions_with_behaviour(env_id, n_transitions, seed, model, noise)[:3]
+
+
+def collect_transitions_with_behaviour(
+    env_id: str, n_transitions: int, seed: int, model: BaseAlgorithm | None = None, noise: float = 0.1
+) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+    """
+    :func:`collect_transitions`, and each transition's behaviour action: the action before its noise.
+
+    :return: ``obs``, ``actions``, ``next_obs`` and ``behaviour`` (the model's greedy actions; NaN for uniform
+        actions, which do not depend on the state), float32 tensors ``(T, N, ...)``
+    """
     if n_transitions < 1:
         raise ValueError(f"n_transitions must be positive, got {n_transitions}")
     env = gym.make(env_id)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
-    observations, actions, next_observations = [], [], []
+    observations, actions, next_observations, behaviours = [], [], [], []
     for _ in range(n_transitions):
         if model is None:
             action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
+            behaviour = np.full_like(action, np.nan)
         else:
-            greedy, _ = model.predict(obs, deterministic=True)
-            action = np.clip(greedy + noise * rng.standard_normal(greedy.shape), -1.0, 1.0).astype(np.float32)
+            behaviour, _ = model.predict(obs, deterministic=True)
+            action = np.clip(behaviour + noise * rng.standard_normal(behaviour.shape), -1.0, 1.0).astype(np.float32)
         next_obs, _, terminated, truncated, _ = env.step(action)
         observations.append(obs)
         actions.append(action)
+        behaviours.append(behaviour)
         # The observation returned with the truncation is the true next state; only the step after
         # it starts from the reset.
         next_observations.append(next_obs)
         obs = env.reset()[0] if terminated or truncated else next_obs
     env.close()
-    return tuple(th.as_tensor(np.stack(x), dtype=th.float32) for x in (observations, actions, next_observations))  # type: ignore[return-value]
+    stacked = (observations, actions, next_observations, behaviours)
+    return tuple(th.as_tensor(np.stack(x), dtype=th.float32) for x in stacked)  # type: ignore[return-value]
 
 
 def train_estimator(
@@ -75,6 +90,7 @@ def train_estimator(
     batch_size: int,
     seed: int,
     context: th.Tensor | None = None,
+    behaviour: th.Tensor | None = None,
     **kwargs: Any,
 ) -> CausalInfluenceEstimator:
     """
@@ -87,6 +103,8 @@ def train_estimator(
     :param seed: seed of the estimator and of the batch draws
     :param context: per-transition context ``(T, C)`` given to ``train_step``; the estimator is then built
         with ``context_dim=C``
+    :param behaviour: per-transition behaviour actions ``(T, N, action_dim)`` given to ``train_step`` (see
+        :func:`collect_transitions_with_behaviour`), which ``action_validation_reference="same_state"`` needs
     :param kwargs: further ``CausalInfluenceEstimator`` arguments
     :return: the trained estimator
     """
@@ -107,6 +125,7 @@ def train_estimator(
             next_obs[index],
             context=None if context is None else context[index],
             heldout=heldout,
+            behaviour_actions=None if behaviour is None else behaviour[index],
         )
     return estimator
 

@@ -57,6 +57,12 @@ class SCICMADDPG(HookedMADDPG):
             raise ValueError(f"scic must be a SCICConfig, got {type(scic).__name__}")
         self.scic = scic if scic is not None else SCICConfig(**given)
 
+    def _setup_model(self) -> None:
+        # Held-out validation against same-state draws needs every transition's action before its noise.
+        if self.scic.uses_behaviour_actions:
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "store_behaviour_actions": True}
+        super()._setup_model()
+
     def _make_hook(self) -> SCICIntrinsicReward:
         return SCICIntrinsicReward(self.scic, seed=self.seed)
 
