@@ -110,6 +110,8 @@ FLAT_CASES: dict[str, tuple[object, tuple[tuple[str, str], ...]]] = {
     "heldout_size": (512, (("action_validation", "heldout_size"),)),
     "decay_validation_interval": (7, (("action_validation", "interval"),)),
     "max_forward_model_weight_decay": (50.0, (("action_validation", "max_decay"),)),
+    "action_validation_reference": ("same_state", (("action_validation", "reference"),)),
+    "decay_validation_significance": (2.0, (("action_validation", "significance"),)),
     "chunk_size": (3, (("monte_carlo", "chunk_size"),)),
     "clip_at_zero": (True, (("monte_carlo", "clip_at_zero"),)),
 }
