@@ -203,9 +203,14 @@ def test_behaviour_actions_round_trip_through_save_load_and_checkpoints(tmp_path
     restored = load_filled_buffer(tmp_path / "filled.pkl")
     np.testing.assert_array_equal(restored.behaviour_actions, buffer.behaviour_actions)
     assert restored.behaviour_actions.shape == (buffer.buffer_size, 1, 3, 2)
+    # And through a file-like object.
     stream = io.BytesIO()
     model.save_replay_buffer(stream)
+    stream.seek(0)
+    streamed = maddpg(True)
+    streamed.load_replay_buffer(stream)
     assert stream.tell() > 0
+    np.testing.assert_array_equal(streamed.replay_buffer.behaviour_actions, buffer.behaviour_actions)
 
 
 def test_the_buffer_refuses_behaviour_actions_it_cannot_keep():

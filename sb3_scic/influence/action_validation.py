@@ -72,7 +72,8 @@ class ActionValidationConfig:
         decay to be lowered. The held-out set is fixed between validations and the gains are heavy-tailed, so a
         set whose mean gain sits above the threshold by chance keeps a pathway that has no effect: with
         same-state draws on one trained Line3 policy's data, 1 kept two of six pairs at the base decay (0.34 nats)
-        where 2 raised all six to the maximum (0.008-0.023 nats; see docs/influence.md).
+        where 2 raised all six to the maximum (0.008-0.023 nats; the first model of
+        ``benchmarks/results/spurious_influence/policy_data_Line3_same_state*.json``, see docs/influence.md).
     """
 
     heldout_fraction: float = 0.1

@@ -19,7 +19,7 @@ from sb3_scic.common.validation import (
     real,
 )
 from sb3_scic.influence import ESTIMATORS, INTERVENTIONS, CausalInfluenceEstimator
-from sb3_scic.influence.action_validation import ActionValidationConfig, heldout_groups
+from sb3_scic.influence.action_validation import heldout_groups
 from sb3_scic.influence.amortized import AmortizedInfluence
 from sb3_scic.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from sb3_scic.maddpg.intrinsic_hook import IntrinsicRewardHook
@@ -118,9 +118,6 @@ ESTIMATOR_PRESETS: dict[str, EstimatorPreset] = {
     ),
 }
 
-
-# The estimator's validation defaults, for the flat keywords a config does not set.
-_VALIDATION_DEFAULTS = ActionValidationConfig()
 
 # One check per field of SCICConfig, run when a config is built (so before any network exists).
 _CONFIG_CHECKS: dict[str, Check] = {
@@ -254,9 +251,8 @@ class SCICConfig:
         Whether the held-out validation draws same-state actions (``action_validation_reference="same_state"``
         with ``heldout_fraction > 0``), so the replay buffer must keep each transition's behaviour action.
         """
-        kwargs = self.resolved_estimator_kwargs()
-        heldout_fraction = kwargs.get("heldout_fraction", _VALIDATION_DEFAULTS.heldout_fraction)
-        return kwargs.get("action_validation_reference") == "same_state" and heldout_fraction > 0
+        kwargs = self.resolved_estimator_kwargs()  # every preset sets heldout_fraction
+        return kwargs.get("action_validation_reference") == "same_state" and kwargs["heldout_fraction"] > 0
 
     def resolved_estimator_kwargs(self) -> dict[str, Any]:
         """
