@@ -1,19 +1,25 @@
 """Training throughput of MADDPG and SCIC-MADDPG, and where the time goes.
 
-The schedule is the paper's (that of openai/maddpg's train.py): one gradient step of batch 1024 per
-25-step episode (``train_freq=(1, "episode")`` with one env). For each task and algorithm the model
-first fills its replay buffer (``--learning-starts``) and trains untimed for ``--burn-in`` steps, then
-trains for ``--steps`` environment steps while three timers run: time inside the VecEnv's ``step`` (the
-environment), time inside ``train()`` (gradient steps, including SCIC's estimator training and scoring),
-and the rest (action selection, buffer writes, SB3 bookkeeping). SCIC runs with its defaults except a
-shorter warm-up (``bonus_warmup_updates=250``, the amortised network's default lead, so that it trains from
-the first update), and its burn-in goes on until the bonus is active and, with ``scoring="amortized"`` (the
-default), the amortised network has been validated against fresh Monte-Carlo scores (at most
-``--max-validation-updates`` updates), as after the warm-up of a real run: the timed window is the cost of
-an update after the warm-up. The share of timed updates whose bonus the network gave is reported
-(``amortized_share``);
-``--hyperparams '{"scoring": "exact"}'`` with ``--algos scic_maddpg`` times the exact path. Both algorithms
-run in the same process one after the other, so the ratios compare like with like on a shared machine.
+``--protocol paper`` (the default) is the paper's schedule (that of openai/maddpg's train.py): one gradient
+step of batch 1024 per 25-step episode (``train_freq=(1, "episode")`` with one env). ``--protocol pmic``
+builds every model as the ``pmic_protocol`` grid does, from ``zoo_configs/<algo>_pmic_protocol.yml`` (one
+update per 100 env steps, the team critic, the decaying Ornstein-Uhlenbeck noise; MADDPG, PMIC-MADDPG and
+SCIC-MADDPG), where stepping the env and choosing actions, not the updates, take most of the time. For each
+task and algorithm the model first fills its replay buffer (``--learning-starts``) and trains untimed for
+``--burn-in`` steps (default 250, 10,000 in PMIC's protocol), then trains for ``--steps`` environment steps
+(default 1000, 10,000 in PMIC's protocol) while three timers run: time inside the VecEnv's ``step`` (the
+environment), time inside ``train()`` (gradient steps, including SCIC's estimator training and scoring), and
+the rest (action selection, buffer writes, SB3 bookkeeping); the process's CPU time is reported beside the
+wall time (``env_steps_per_cpu_s``), the steadier figure on a shared machine. SCIC runs with its defaults
+except a shorter warm-up (``bonus_warmup_updates=250``, the amortised network's default lead, so that it
+trains from the first update; 20 with a lead of 10 in PMIC's protocol, as in
+``benchmarks.pmic_protocol_cost``), and its burn-in goes on until the bonus is active and, with
+``scoring="amortized"`` (the default), the amortised network has been validated against fresh Monte-Carlo
+scores (at most ``--max-validation-updates`` updates), as after the warm-up of a real run: the timed window is
+the cost of an update after the warm-up. The share of timed updates whose bonus the network gave is reported
+(``amortized_share``); ``--hyperparams '{"scoring": "exact"}'`` with ``--algos scic_maddpg`` times the exact
+path. Both algorithms run in the same process one after the other, so the ratios compare like with like on a
+shared machine.
 
 SI-MADDPG's ``scoring="amortized"`` is burnt in and reported the same way. ``--hyperparams`` applies to every
 run; ``--algo-hyperparams`` gives one run's own (MADDPG refuses ``scoring``), and an entry ``name@label`` of
@@ -27,6 +33,8 @@ each beside the two evaluations' own agreement).
 Examples::
 
     python -m benchmarks.train_throughput --envs sb3_scic/PredatorPrey3-v0 sb3_scic/PredatorPrey5-v0
+    python -m benchmarks.train_throughput --protocol pmic --algos maddpg pmic_maddpg scic_maddpg \
+        --out benchmarks/results/train_throughput_pmic_protocol
     python -m benchmarks.train_throughput --algos maddpg si_maddpg si_maddpg@amortized \
         --algo-hyperparams '{"si_maddpg@amortized": {"scoring": "amortized"}}' --out benchmarks/results/si_amortized_throughput
 """
@@ -40,6 +48,7 @@ import json
 import pathlib
 import platform
 import pstats
+import tempfile
 import time
 from typing import Any
 
@@ -49,32 +58,67 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 import sb3_scic  # noqa: F401  (registers the env ids)
-from sb3_scic import MADDPG
 from sb3_scic.algorithms import ALGORITHMS
 from sb3_scic.common.atomic_files import atomic_write_text
 from sb3_scic.common.timing import TimedVecEnv, timed_learn
+from sb3_scic.experiments.grids import RunSpec
+from sb3_scic.experiments.methods import METHODS
+from sb3_scic.experiments.run import ExperimentRun, RunSettings
 
 RESULTS = pathlib.Path(__file__).parent / "results"
 
 
+PROTOCOLS = ("paper", "pmic")
+#: SCIC's shortened warm-up in PMIC's protocol (one update per 100 steps), as in benchmarks.pmic_protocol_cost
+PMIC_PROTOCOL_SCIC_WARMUP = {"bonus_warmup_updates": 20, "amortized_lead_updates": 10}
+
+
+def build_model(
+    name: str, env_id: str, protocol: str, hyperparams: dict[str, Any], seed: int, folder: pathlib.Path
+) -> tuple[OffPolicyAlgorithm, TimedVecEnv]:
+    """
+    The model to time and its timed env.
+
+    :param name: the algorithm (a key of ``ALGORITHMS``)
+    :param env_id: the task
+    :param protocol: ``"paper"``: ``hyperparams`` are all the model's keywords; ``"pmic"``: the ``pmic_protocol``
+        grid's run of ``<name>_pmic_protocol``, with ``hyperparams`` as zoo-config overrides
+    :param hyperparams: see ``protocol``
+    :param seed: the model's seed
+    :param folder: where a ``pmic`` run may write its config and logs
+    """
+    if protocol == "paper":
+        env = TimedVecEnv(make_vec_env(env_id, n_envs=1, seed=seed))
+        return ALGORITHMS[name]("MlpPolicy", env, seed=seed, **hyperparams), env
+    method = f"{name}_pmic_protocol"
+    if method not in METHODS:
+        pmic_algos = sorted(m.removesuffix("_pmic_protocol") for m in METHODS if m.endswith("_pmic_protocol"))
+        raise ValueError(f"{name!r} has no PMIC-protocol config; --protocol pmic takes {pmic_algos}")
+    spec = RunSpec("train_throughput", env_id, method, seed, timesteps=1_000_000, overrides=hyperparams or None)
+    model = ExperimentRun(spec, folder, RunSettings()).model
+    timed = TimedVecEnv(model.get_env())  # type: ignore[arg-type]
+    model.set_env(timed)
+    return model, timed
+
+
 def measure(
-    algo: type[MADDPG],
+    model: OffPolicyAlgorithm,
+    env: TimedVecEnv,
     env_id: str,
     steps: int,
-    hyperparams: dict[str, Any],
     burn_in: int = 0,
     max_validation_updates: int = 0,
-    seed: int = 0,
     profile_path: pathlib.Path | None = None,
 ) -> dict[str, Any]:
-    env = TimedVecEnv(make_vec_env(env_id, n_envs=1, seed=seed))
-    model = algo("MlpPolicy", env, seed=seed, **hyperparams)
+    algo = type(model)
     model.learn(model.learning_starts + burn_in)
     validation_updates = burn_in_until_validated(model, max_validation_updates)
     scorings = count_scorings(model)
     checks = record_checks(model)
     profiler = cProfile.Profile() if profile_path is not None else None
+    cpu_start = time.process_time()
     total, train_time, updates = timed_learn(model, env, steps, profiler)
+    cpu = time.process_time() - cpu_start
     if profiler is not None and profile_path is not None:
         # The profiler's own overhead inflates these seconds; the shares are what the profile is for.
         text = io.StringIO()
@@ -89,6 +133,7 @@ def measure(
         "gradient_steps": updates,
         "wall_s": total,
         "env_steps_per_s": steps / total,
+        "env_steps_per_cpu_s": steps / cpu,
         "gradient_steps_per_s": updates / total,
         "env_fraction": env.step_time / total,
         "train_fraction": train_time / total,
@@ -201,7 +246,7 @@ def raw_env_steps_per_s(env_id: str, steps: int = 5000, seed: int = 0) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def plot(rows: list[dict[str, Any]], path: pathlib.Path) -> None:
+def plot(rows: list[dict[str, Any]], path: pathlib.Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -215,7 +260,7 @@ def plot(rows: list[dict[str, Any]], path: pathlib.Path) -> None:
         ax.bar(labels, seconds_per_kstep, bottom=bottom, color=color, label=key.replace("_fraction", ""))
         bottom += seconds_per_kstep
     ax.set_ylabel("seconds per 1000 env steps")
-    ax.set_title("one update of batch 1024 per 25-step episode (1 CPU thread)")
+    ax.set_title(title)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -240,8 +285,12 @@ def main() -> None:
     parser.add_argument("--envs", nargs="+", default=["sb3_scic/PredatorPrey3-v0", "sb3_scic/PredatorPrey5-v0"])
     parser.add_argument("--algos", nargs="+", default=["maddpg", "scic_maddpg"], type=algo_entry,
                         help=f"runs, each an algorithm of {sorted(ALGORITHMS)} or name@label: a further run of it")
-    parser.add_argument("--steps", type=int, default=1_000, help="timed env steps (40 updates at the paper's schedule)")
-    parser.add_argument("--burn-in", type=int, default=250, help="untimed training steps before timing")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default="paper",
+                        help="paper: one update per 25-step episode; pmic: the pmic_protocol grid's runs")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="timed env steps (default 1000, 40 updates at the paper's schedule; 10,000 in PMIC's)")
+    parser.add_argument("--burn-in", type=int, default=None,
+                        help="untimed training steps before timing (default 250; 10,000 in PMIC's protocol)")
     parser.add_argument("--learning-starts", type=int, default=1_024, help="random steps that fill the buffer first")
     parser.add_argument("--max-validation-updates", type=int, default=1000,
                         help="SCIC: at most this many untimed updates waiting for its amortised network's validation")
@@ -255,9 +304,19 @@ def main() -> None:
                              "the profiler slows what it measures, so the timings are not written")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
-    # The paper's schedule: one update of batch 1024 per 25-step episode.
-    schedule = {"train_freq": (1, "episode"), "gradient_steps": 1, "batch_size": 1024, "learning_starts": args.learning_starts}
-    algo_specific = {"scic_maddpg": {"bonus_warmup_updates": 250}}
+    if args.steps is None:
+        args.steps = 1_000 if args.protocol == "paper" else 10_000
+    if args.burn_in is None:
+        args.burn_in = 250 if args.protocol == "paper" else 10_000
+    if args.protocol == "paper":
+        # The paper's schedule: one update of batch 1024 per 25-step episode.
+        schedule: dict[str, Any] = {"train_freq": (1, "episode"), "gradient_steps": 1, "batch_size": 1024,
+                                    "learning_starts": args.learning_starts}
+        algo_specific = {"scic_maddpg": {"bonus_warmup_updates": 250}}
+    else:
+        # The zoo configs set the schedule; --learning-starts is theirs (1024, as the release's).
+        schedule = {}
+        algo_specific = {"scic_maddpg": PMIC_PROTOCOL_SCIC_WARMUP}
 
     unknown = sorted(set(args.algo_hyperparams) - set(args.algos))
     if unknown:
@@ -273,8 +332,10 @@ def main() -> None:
             profile_path = None
             if args.profile and name == "scic_maddpg":
                 profile_path = args.out.parent / f"{args.out.name}_profile_{env_id.split('/')[-1]}.txt"
-            row = measure(ALGORITHMS[name], env_id, args.steps, hyperparams, burn_in=args.burn_in,
-                          max_validation_updates=args.max_validation_updates, profile_path=profile_path)
+            with tempfile.TemporaryDirectory() as folder:
+                model, env = build_model(name, env_id, args.protocol, hyperparams, 0, pathlib.Path(folder))
+                row = measure(model, env, env_id, args.steps, burn_in=args.burn_in,
+                              max_validation_updates=args.max_validation_updates, profile_path=profile_path)
             if variant:
                 row["variant"] = variant
             row["burn_in_steps"] = args.burn_in
@@ -282,7 +343,8 @@ def main() -> None:
             rows.append(row)
             print(
                 f"{run_label(row):>10} {env_id:<26} "
-                f"{row['env_steps_per_s']:8.0f} env steps/s {row['gradient_steps_per_s']:7.2f} grad steps/s "
+                f"{row['env_steps_per_s']:8.0f} env steps/s ({row['env_steps_per_cpu_s']:.0f} per CPU s) "
+                f"{row['gradient_steps_per_s']:7.2f} grad steps/s "
                 f"env {row['env_fraction']:.0%} train {row['train_fraction']:.0%} other {row['other_fraction']:.0%} "
                 f"({row['train_ms_per_gradient_step']:.1f} ms/update)"
                 + (f", amortised bonus in {row['amortized_share']:.0%} of updates" if "amortized_share" in row else ""),
@@ -299,13 +361,17 @@ def main() -> None:
         "machine": {"processor": platform.processor() or platform.machine(), "torch_threads": args.threads,
                     "torch": th.__version__, "note": "shared 2-core machine: absolute rates are noisy, ratios are "
                     "measured side by side in one process"},
-        "schedule": {**schedule, "train_freq": "1 episode", "steps": args.steps, "burn_in": args.burn_in},
+        "protocol": args.protocol,
+        "schedule": ({**schedule, "train_freq": "1 episode"} if args.protocol == "paper" else
+                     {"config": "zoo_configs/<algo>_pmic_protocol.yml"}) | {"steps": args.steps, "burn_in": args.burn_in},
         "rows": rows,
     }
     if args.profile:
         return  # profiled timings would overwrite the real ones
     atomic_write_text(args.out.with_suffix(".json"), json.dumps(result, indent=2))
-    plot(rows, args.out.with_suffix(".png"))
+    title = ("one update of batch 1024 per 25-step episode" if args.protocol == "paper" else
+             "PMIC's release protocol: one update of batch 1024 per 100 env steps")
+    plot(rows, args.out.with_suffix(".png"), f"{title} (1 CPU thread)")
 
 
 if __name__ == "__main__":

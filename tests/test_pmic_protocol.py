@@ -120,7 +120,8 @@ def test_shared_process_follows_theta_and_sigma_on_a_fixed_seed() -> None:
             x = x + theta * (0.0 - x) + sigma * np.random.randn(2)
             step.append(scale * x)
         expected.append(np.stack(step))
-    np.testing.assert_allclose(np.stack(values), np.stack(expected), rtol=0, atol=1e-15)
+    # Bit for bit: one draw of all agents' innovations per call is the stream of one draw per agent call.
+    np.testing.assert_array_equal(np.stack(values), np.stack(expected))
     noise.reset()
     np.testing.assert_array_equal(noise.state, np.zeros((3, 2)))
 

@@ -132,6 +132,19 @@ class BatchedMLP(nn.Module):
         """
         return self.layers(x)
 
+    def forward_unhooked(self, x: th.Tensor) -> th.Tensor:
+        """
+        :meth:`forward` with each layer's ``forward`` called directly: the same operations on the same tensors,
+        without ``nn.Module``'s dispatch (a few microseconds per layer, more than a layer's arithmetic at batch
+        1). For acting one env step at a time; forward hooks on the layers do not run.
+
+        :param x: Input of shape ``(n_members, *batch_shape, in_features)``.
+        :return: Output of shape ``(n_members, *batch_shape, out_features)``.
+        """
+        for layer in self.layers:
+            x = layer.forward(x)
+        return x
+
 
 def member_grad_norms(parameters: Iterable[nn.Parameter], n_members: int) -> th.Tensor:
     """

@@ -75,10 +75,13 @@ class DecayingOrnsteinUhlenbeckNoise(ActionNoise):
 
     def __call__(self) -> np.ndarray:
         if self.shared_process:
-            # One process of the per-agent size, stepped once for each agent in turn.
+            # One process of the per-agent size, stepped once for each agent in turn. One draw of all agents'
+            # innovations is the same stream as one draw per agent (NumPy's legacy generator keeps its spare
+            # Gaussian between calls) at a third of the calls.
+            innovations = np.random.normal(size=self._mu.shape)
             x = self.state[-1].copy()
             for agent in range(self._mu.shape[0]):
-                x = x + self._theta * (self._mu[0] - x) + self._sigma[0] * np.random.normal(size=x.shape)
+                x = x + self._theta * (self._mu[0] - x) + self._sigma[0] * innovations[agent]
                 self.state[agent] = x
         else:
             increment = self._theta * (self._mu - self.state) + self._sigma * np.random.normal(size=self._mu.shape)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
@@ -54,21 +55,34 @@ class MultiAgentActor(nn.Module):
         in_dim = obs_dim + (n_agents if share_parameters else 0)
         self.mlp = BatchedMLP(1 if share_parameters else n_agents, in_dim, out_dim, net_arch, activation_fn)
 
-    def preactivation(self, obs: th.Tensor) -> th.Tensor:
+    def preactivation(self, obs: th.Tensor, unhooked: bool = False) -> th.Tensor:
         """
         :param obs: ``(batch, n_agents, obs_dim)``
+        :param unhooked: run the layers through :meth:`BatchedMLP.forward_unhooked` (same values, no hooks)
         :return: ``(batch, n_agents, out_dim)`` before the tanh (the logits for discrete actions)
         """
+        mlp = self.mlp.forward_unhooked if unhooked else self.mlp
         x = obs.transpose(0, 1)  # (n_agents, batch, obs_dim)
         if self.share_parameters:
             x = th.cat([x, _agent_id_features(self.n_agents, x.shape[1:2], x.device)], dim=-1)
-            out = self.mlp(x.reshape(1, -1, x.shape[-1])).reshape(self.n_agents, obs.shape[0], -1)
+            out = mlp(x.reshape(1, -1, x.shape[-1])).reshape(self.n_agents, obs.shape[0], -1)
         else:
-            out = self.mlp(x)
+            out = mlp(x)
         return out.transpose(0, 1)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         out = self.preactivation(obs)
+        return th.tanh(out) if self.squash else out
+
+    def act(self, obs: th.Tensor) -> th.Tensor:
+        """
+        :meth:`forward` for acting: equal to it bit for bit, without the per-layer module dispatch that dominates
+        its cost at batch 1 (forward hooks on the layers do not run).
+
+        :param obs: ``(batch, n_agents, obs_dim)``
+        :return: ``(batch, n_agents, out_dim)``
+        """
+        out = self.preactivation(obs, unhooked=True)
         return th.tanh(out) if self.squash else out
 
 
@@ -193,6 +207,7 @@ class MADDPGPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
         self.spec: JointSpec = joint_spec(observation_space, action_space)
+        self._parameters_on_cpu: bool | None = None
         super().__init__(
             observation_space,
             action_space,
@@ -347,6 +362,53 @@ class MADDPGPolicy(BasePolicy):
             return logits.argmax(dim=-1)
         # Sampling from the softmax is what the Gumbel-max trick behind Gumbel-softmax draws from.
         return th.distributions.Categorical(logits=logits / self.gumbel_temperature).sample()
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """
+        SB3's ``BasePolicy.predict``, with a short path for the case of every env step.
+
+        For a float32 joint observation ``(n_agents, obs_dim)`` or a batch of them, a policy on the CPU and Box
+        actions, SB3's generic checks (``obs_to_tensor``, the device lookup over all parameters) cost more than
+        the actors themselves at batch 1, and so does ``nn.Module``'s dispatch of every layer. The short path makes
+        the same tensor, the same layer operations (:meth:`MultiAgentActor.act`) and the same rescaling, so its
+        actions equal SB3's bit for bit; every other input goes through SB3's.
+        """
+        if (
+            self.spec.discrete
+            or not isinstance(observation, np.ndarray)
+            or observation.dtype != np.float32
+            or observation.shape[-2:] != self.observation_space.shape
+            or observation.ndim not in (2, 3)
+            or not self._on_cpu()
+        ):
+            return super().predict(observation, state, episode_start, deterministic)
+        self.set_training_mode(False)
+        batch = observation if observation.ndim == 3 else observation[None]
+        with th.no_grad():
+            tensor = th.as_tensor(batch)
+            # A subclass's own actor network or _predict keeps its call; this class's actor acts unhooked.
+            if type(self.actor) is MultiAgentActor and type(self)._predict is MADDPGPolicy._predict:
+                actions = self.actor.act(tensor).numpy()
+            else:
+                actions = self._predict(tensor, deterministic=deterministic).numpy()
+        actions = self.unscale_action(actions)
+        return (actions if observation.ndim == 3 else actions[0]), state
+
+    def _on_cpu(self) -> bool:
+        # SB3's ``device`` walks every parameter; the answer only changes through ``to()``/``cuda()``, i.e. _apply.
+        if self._parameters_on_cpu is None:
+            self._parameters_on_cpu = self.device.type == "cpu"
+        return self._parameters_on_cpu
+
+    def _apply(self, fn: Any, recurse: bool = True) -> MADDPGPolicy:
+        self._parameters_on_cpu = None
+        return super()._apply(fn, recurse)
 
     def set_training_mode(self, mode: bool) -> None:
         # SB3 calls this before every predict(), i.e. at every env step; walking the modules each time costs
