@@ -33,8 +33,7 @@ each beside the two evaluations' own agreement).
 Examples::
 
     python -m benchmarks.train_throughput --envs sb3_scic/PredatorPrey3-v0 sb3_scic/PredatorPrey5-v0
-    python -m benchmarks.train_throughput --protocol pmic --algos maddpg pmic_maddpg scic_maddpg \
-        --out benchmarks/results/train_throughput_pmic_protocol
+    python -m benchmarks.train_throughput --protocol pmic --algos maddpg pmic_maddpg scic_maddpg
     python -m benchmarks.train_throughput --algos maddpg si_maddpg si_maddpg@amortized \
         --algo-hyperparams '{"si_maddpg@amortized": {"scoring": "amortized"}}' --out benchmarks/results/si_amortized_throughput
 """
@@ -298,12 +297,16 @@ def main() -> None:
     parser.add_argument("--hyperparams", type=json.loads, default={}, help="JSON dict applied to every run")
     parser.add_argument("--algo-hyperparams", type=json.loads, default={},
                         help="JSON dict: entry of --algos -> its own hyperparameters, over --hyperparams")
-    parser.add_argument("--out", type=pathlib.Path, default=RESULTS / "train_throughput")
+    parser.add_argument("--out", type=pathlib.Path, default=None,
+                        help="path stem of the JSON and PNG (default results/train_throughput, with _pmic_protocol "
+                             "for --protocol pmic)")
     parser.add_argument("--profile", action="store_true",
                         help="profile SCIC-MADDPG's timed window (cProfile) and write <out>_profile_<task>.txt only: "
                              "the profiler slows what it measures, so the timings are not written")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
+    if args.out is None:
+        args.out = RESULTS / ("train_throughput" if args.protocol == "paper" else "train_throughput_pmic_protocol")
     if args.steps is None:
         args.steps = 1_000 if args.protocol == "paper" else 10_000
     if args.burn_in is None:
