@@ -38,6 +38,7 @@ from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNo
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_scic.common.batched_mlp import make_activation
 from sb3_scic.common.validation import Check, check_arguments, choice, integer, mapping, optional, real
 from sb3_scic.influence import durrieu_mixture_kl, gaussian_log_self_overlap, logsumexp
 from sb3_scic.influence.amortized import AmortizedInfluence
@@ -155,7 +156,9 @@ class NextActionModel(nn.Module):
         layers: list[nn.Module] = []
         size = n_agents * (obs_dim + action_dim)
         for hidden in net_arch:
-            layers += [nn.Linear(size, hidden), nn.ReLU()]
+            # In place: each ReLU acts on a fresh Linear output (or counterfactual sum) that nothing else reads,
+            # and at B x K = 65,536 rows per agent the allocation it saves is a fifth of the scoring's time.
+            layers += [nn.Linear(size, hidden), make_activation(nn.ReLU)]
             size = hidden
         per_agent = action_dim if discrete else 2 * action_dim
         layers.append(nn.Linear(size, n_agents * per_agent))
