@@ -301,7 +301,8 @@ def main() -> None:
                         help="path stem of the JSON and PNG (default results/train_throughput, with _pmic_protocol "
                              "for --protocol pmic)")
     parser.add_argument("--profile", action="store_true",
-                        help="profile SCIC-MADDPG's timed window (cProfile) and write <out>_profile_<task>.txt only: "
+                        help="profile the timed window of every method but MADDPG (cProfile) and write only "
+                             "<out>_profile_<task>.txt (SCIC-MADDPG) or <out>_profile_<algo>[_<variant>]_<task>.txt: "
                              "the profiler slows what it measures, so the timings are not written")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -333,8 +334,10 @@ def main() -> None:
             hyperparams = {**schedule, **algo_specific.get(name, {}), **args.hyperparams,
                            **args.algo_hyperparams.get(entry, {})}
             profile_path = None
-            if args.profile and name == "scic_maddpg":
-                profile_path = args.out.parent / f"{args.out.name}_profile_{env_id.split('/')[-1]}.txt"
+            if args.profile and name != "maddpg":
+                # SCIC's tables keep their short name; any other method's carry its algo and variant.
+                label = "" if entry == "scic_maddpg" else f"{entry.replace('@', '_')}_"
+                profile_path = args.out.parent / f"{args.out.name}_profile_{label}{env_id.split('/')[-1]}.txt"
             with tempfile.TemporaryDirectory() as folder:
                 model, env = build_model(name, env_id, args.protocol, hyperparams, 0, pathlib.Path(folder))
                 row = measure(model, env, env_id, args.steps, burn_in=args.burn_in,

@@ -170,6 +170,20 @@ def test_counterfactual_forward_equals_forward_on_the_replaced_joint_actions(dis
                 th.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
 
 
+def test_counterfactual_forward_of_every_agent_in_one_pass_equals_the_per_agent_forward() -> None:
+    th.manual_seed(0)
+    model = NextActionModel(3, 4, 5, discrete=False)
+    obs, actions, counterfactuals = th.randn(6, 3, 4), th.randn(6, 3, 5), th.randn(6, 3, 7, 5)
+    mean, var = model.forward_counterfactual_all(obs, actions, counterfactuals)
+    assert mean.shape == var.shape == (6, 3, 7, 3, 5)
+    for agent in range(3):
+        # Agent i's counterfactuals replace agent i's action only (a mixed-up weight block or agent breaks this).
+        replaced = replaced_joint_actions(actions, agent, counterfactuals[:, agent])
+        per_agent = model(obs.unsqueeze(1).expand(6, 7, 3, 4), replaced)
+        th.testing.assert_close(mean[:, agent], per_agent[0], rtol=1e-5, atol=1e-6)
+        th.testing.assert_close(var[:, agent], per_agent[1], rtol=1e-5, atol=1e-6)
+
+
 def test_gaussian_mixture_kl_agrees_with_the_influence_package() -> None:
     gen = th.Generator().manual_seed(1)
     mean = 2.0 * th.randn(5, 6, 3, generator=gen)

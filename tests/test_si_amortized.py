@@ -23,6 +23,7 @@ from torch import nn
 from sb3_scic import SIMADDPG
 from sb3_scic.influence.amortized import AmortizedInfluence
 from sb3_scic.si import SocialInfluenceReward
+from sb3_scic.si.bonus import clipped_normal_moments
 from sb3_scic.zoo import MultiAgentExperimentManager, zoo_session
 
 CONFIG = pathlib.Path(__file__).resolve().parent.parent / "zoo_configs" / "si_maddpg.yml"
@@ -45,6 +46,13 @@ class FollowsAgentZero(nn.Module):
         joint = joint_actions.unsqueeze(1).repeat(1, counterfactuals.shape[1], 1, 1)
         joint[:, :, agent] = counterfactuals
         return self(obs.unsqueeze(1).expand(-1, counterfactuals.shape[1], -1, -1), joint)
+
+    def forward_counterfactual_all(
+        self, obs: th.Tensor, joint_actions: th.Tensor, counterfactuals: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        per_agent = [self.forward_counterfactual(obs, joint_actions, i, counterfactuals[:, i]) for i in range(self.n_agents)]
+        means, variances = zip(*per_agent, strict=True)
+        return th.stack(means, dim=1), th.stack(variances, dim=1)
 
 
 class CountedInfluence:
@@ -272,3 +280,49 @@ def test_zoo_yaml_scoring_builds_the_amortised_hook(tmp_path: pathlib.Path) -> N
     assert (hook.scoring, hook.amortized_states) == ("amortized", 16)
     assert hook.amortizer is not None and hook.amortizer.memory_size == 256
     env.close()
+
+
+@pytest.mark.parametrize(("mean", "std"), [(0.0, 0.1), (0.95, 0.1), (-0.98, 0.2), (1.5, 0.2), (0.3, 2.0)])
+def test_clipped_normal_moments_match_numerical_integration(mean: float, std: float) -> None:
+    # The clipped variable puts the tails' mass on -1 and 1 and keeps the density in between.
+    grid = th.linspace(-1.0, 1.0, 200_001, dtype=th.float64)
+    normal = th.distributions.Normal(th.tensor(mean, dtype=th.float64), th.tensor(std, dtype=th.float64))
+    density = normal.log_prob(grid).exp()
+    tails = normal.cdf(th.tensor(-1.0, dtype=th.float64)), 1.0 - normal.cdf(th.tensor(1.0, dtype=th.float64))
+    first = th.trapezoid(grid * density, grid) - tails[0] + tails[1]
+    second = th.trapezoid(grid.square() * density, grid) + tails[0] + tails[1]
+    got_mean, got_var = clipped_normal_moments(th.tensor(mean, dtype=th.float64), th.tensor(std, dtype=th.float64))
+    assert float(got_mean) == pytest.approx(float(first), abs=1e-7)
+    assert float(got_var) == pytest.approx(float(second - first.square()), abs=1e-7)
+
+
+@pytest.mark.parametrize(("exploration_std", "min_correlation", "mean_tolerance"), [(0.3, 0.9, 0.15), (0.05, 0.99, 0.02)])
+def test_sigma_points_have_the_counterfactuals_moments_and_score_close_to_the_exact_path(
+    exploration_std: float, min_correlation: float, mean_tolerance: float
+) -> None:
+    model, hook = known_moa_model(exploration_std=exploration_std)
+    batch = model.replay_buffer.sample(256)
+    actions = model.policy.critic_actions(batch.actions)
+    points = hook.sigma_point_actions(batch.observations, model)
+    assert points.shape == (256, 2, 2, 1)
+    # Two equally weighted points per action dimension: the clipped counterfactuals' mean and variance.
+    with th.no_grad():
+        centre = model.policy.actor(batch.observations)
+    mean, var = clipped_normal_moments(centre, th.full_like(centre, exploration_std))
+    inside = (points.abs() < 1.0).all(dim=2)  # neither point clipped at a bound
+    assert bool(inside.any())
+    assert th.allclose(points.mean(dim=2)[inside], mean[inside], atol=1e-6)
+    assert th.allclose(points.var(dim=2, unbiased=False)[inside], var[inside], atol=1e-6)
+    # The quadrature is the exact path's formula on those points. It is not the Monte-Carlo score: two points
+    # stand for the whole counterfactual distribution, which is coarse where the MOA's response to it spreads
+    # wider than its own variance (std 0.3: 0.15 against 0.1) and close where it is narrow (std 0.05).
+    quadrature = hook.sigma_point_influence(batch.observations, actions, model)
+    looped = hook.influence(batch.observations, actions, model, counterfactuals=points)
+    assert th.allclose(quadrature, looped, rtol=1e-5, atol=1e-7)
+    exact = hook.influence(batch.observations, actions, model)
+    assert float(th.corrcoef(th.stack([quadrature[:, 0, 1], exact[:, 0, 1]]))[0, 1]) > min_correlation
+    assert float(quadrature[:, 0, 1].mean() / exact[:, 0, 1].mean()) == pytest.approx(1.0, abs=mean_tolerance)
+    # The amortised network reads it: log1p of every ordered pair after the state, actions and offsets.
+    inputs = hook.amortizer_inputs(batch.observations, actions, model)
+    assert inputs.shape[1] == 2 * (model.spec.obs_dim + 2 * 1) + 2
+    assert th.equal(inputs[:, -2:], th.log1p(quadrature[:, [0, 1], [1, 0]]))

@@ -69,12 +69,14 @@ AMORTIZER_OPTIONS: tuple[str, ...] = tuple(
 #: action and follows the actors and the MOA, which both move at every update: on PredatorPrey3 at the paper's
 #: schedule, SCIC's settings (networks of (64, 64), 2 steps per update on a memory of 512 states, 12 scored
 #: states) stayed below a correlation of 0.8 with fresh exact bonuses over the first 200 updates. A wider
-#: network and more, faster steps on a memory of the latest 64 updates' states follow the scores more closely
-#: (``benchmarks/results/si_amortized_throughput.json`` has what they reach).
+#: network on a memory of the latest 64 updates' states, reading the sigma-point score among its inputs
+#: (:meth:`SocialInfluenceReward.amortizer_inputs`), follows them at 0.99 with 4 steps per update
+#: (``benchmarks/results/si_amortized_throughput.json``); 8 steps reach 0.995 at up to 12 % more time per env
+#: step (``si_amortized_train_steps.json``).
 SI_AMORTIZER_DEFAULTS: dict[str, Any] = {
     "net_arch": (128, 128),
     "memory_size": 4096,
-    "train_steps": 16,
+    "train_steps": 4,
     "learning_rate": 2e-3,
 }
 
@@ -197,6 +199,27 @@ class NextActionModel(nn.Module):
         change = (counterfactuals - joint_actions[:, agent].unsqueeze(1)) @ weight.T  # (B, K, H)
         return self._distribution(self.net[1:](first(x).unsqueeze(1) + change))
 
+    def forward_counterfactual_all(
+        self, obs: th.Tensor, joint_actions: th.Tensor, counterfactuals: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """
+        :meth:`forward_counterfactual` for every agent in one pass: agent i's action replaced by each of its K
+        counterfactuals, the others kept.
+
+        :param obs: ``(B, N, obs_dim)``
+        :param joint_actions: ``(B, N, action_dim)``
+        :param counterfactuals: ``(B, N, K, action_dim)``, agent i's in ``[:, i]``
+        :return: as :meth:`forward`, shaped ``(B, N_i, K, N_j, ...)``
+        """
+        first = self.net[0]
+        assert isinstance(first, nn.Linear)
+        n = joint_actions.shape[1]
+        start = obs.shape[-2] * obs.shape[-1]
+        weight = first.weight[:, start : start + n * self.action_dim].unflatten(1, (n, self.action_dim))  # (H, N, A)
+        change = th.einsum("bika,hia->bikh", counterfactuals - joint_actions.unsqueeze(2), weight)
+        x = th.cat([obs.flatten(start_dim=-2), joint_actions.flatten(start_dim=-2)], dim=-1)
+        return self._distribution(self.net[1:](first(x)[:, None, None] + change))
+
     def _distribution(self, out: th.Tensor) -> tuple[th.Tensor, th.Tensor | None]:
         out = out.unflatten(-1, (self.n_agents, -1))
         if self.discrete:
@@ -272,9 +295,10 @@ class SocialInfluenceReward(IntrinsicRewardHook):
     ``c^{ij}_t`` is a function of the state and the sampled joint action ``(s_t, a_t)`` (the MOA reads both, the
     counterfactuals are drawn at ``o^i_t``), with the MOA and the actors as they are at the update. With
     ``scoring="amortized"`` a regression network (:class:`sb3_scic.influence.amortized.AmortizedInfluence`, the
-    one SCIC uses, with ``shared_input``: one network with ``N - 1`` outputs per source agent) reads ``(s_t, a_t)``
-    and the offset of every stored action from the centre of its agent's current counterfactual distribution
-    (:meth:`amortizer_inputs`) and predicts ``c^{ij}_t`` for every ordered pair. At every update from
+    one SCIC uses, with ``shared_input``: one network with ``N - 1`` outputs per source agent) reads ``(s_t, a_t)``,
+    the offset of every stored action from the centre of its agent's current counterfactual distribution and,
+    for Box actions, a sigma-point quadrature of the score (:meth:`amortizer_inputs`), and predicts ``c^{ij}_t``
+    for every ordered pair. At every update from
     ``bonus_warmup_steps - amortized_lead_steps`` environment steps on, ``amortized_states`` transitions of the
     batch are scored exactly twice, each time with its own draw of the K counterfactual actions (the exact
     score is a Monte-Carlo average over those draws, deterministic given the MOA, the actors and the draw, so
@@ -391,6 +415,8 @@ class SocialInfluenceReward(IntrinsicRewardHook):
         """
         spec = model.spec
         input_dim = spec.n_agents * (spec.obs_dim + 2 * spec.action_dim)
+        if not spec.discrete:
+            input_dim += spec.n_agents * (spec.n_agents - 1)  # the sigma-point influence of every ordered pair
         with th.random.fork_rng(devices=[]):
             if seed is not None:
                 th.manual_seed(seed + 1)
@@ -412,8 +438,7 @@ class SocialInfluenceReward(IntrinsicRewardHook):
         start = self.bonus_warmup_steps - self.amortized_lead_steps
         return self.alpha > 0 and self.amortizer is not None and model.num_timesteps >= start
 
-    @staticmethod
-    def amortizer_inputs(obs: th.Tensor, actions: th.Tensor, model: MADDPG) -> th.Tensor:
+    def amortizer_inputs(self, obs: th.Tensor, actions: th.Tensor, model: MADDPG) -> th.Tensor:
         """
         The amortised network's input: one row per transition, read for every source agent.
 
@@ -428,7 +453,9 @@ class SocialInfluenceReward(IntrinsicRewardHook):
         :param obs: ``(B, N, obs_dim)``
         :param actions: ``(B, N, action_dim)`` in the critic's format
         :param model: the host (current actors)
-        :return: ``(B, N * (obs_dim + 2 * action_dim))``
+        :return: ``(B, N * (obs_dim + 2 * action_dim))``, and for Box actions ``N (N - 1)`` further columns, the
+            ``log1p`` of :meth:`sigma_point_influence` for every ordered pair (row-major, ``j != i``): a cheap
+            approximation of the target that follows the MOA and the actors as they train
         """
         policy = model.policy
         with th.no_grad():
@@ -436,7 +463,12 @@ class SocialInfluenceReward(IntrinsicRewardHook):
             if model.spec.discrete:
                 centre = F.softmax(centre / policy.gumbel_temperature, dim=-1)
         offset = actions - centre
-        return th.cat([obs.flatten(start_dim=1), actions.flatten(start_dim=1), offset.flatten(start_dim=1)], dim=-1)
+        columns = [obs.flatten(start_dim=1), actions.flatten(start_dim=1), offset.flatten(start_dim=1)]
+        if not model.spec.discrete:
+            n = model.spec.n_agents
+            off_diagonal = ~th.eye(n, dtype=th.bool, device=obs.device)
+            columns.append(th.log1p(self.sigma_point_influence(obs, actions, model)[:, off_diagonal]))
+        return th.cat(columns, dim=-1)
 
     # --- the hook ------------------------------------------------------------------------------------
 
@@ -551,6 +583,56 @@ class SocialInfluenceReward(IntrinsicRewardHook):
         noise = th.randn(shape, generator=generator, device=obs.device) * exploration_sigma(model).unsqueeze(1)
         return (logits.unsqueeze(2) + noise).clamp(-1.0, 1.0)
 
+    def sigma_point_actions(self, obs: th.Tensor, model: MADDPG) -> th.Tensor:
+        """
+        ``2 * action_dim`` deterministic counterfactual actions per agent with the moments of the random ones (Box).
+
+        Agent i's counterfactuals are ``clip(mu_i(o^i) + N(0, sigma^2), -1, 1)``; the points
+        ``m +/- sqrt(A) s e_d`` (``m``, ``s^2`` that clipped distribution's mean and variance per dimension,
+        :func:`clipped_normal_moments`; ``e_d`` the unit vectors), equally weighted, have that mean and that
+        diagonal covariance, the symmetric sigma points of the unscented transform. Points past a bound are
+        clipped to it, as the random ones are.
+
+        :param obs: ``(B, N, obs_dim)``
+        :param model: the host (current actors, exploration noise)
+        :return: ``(B, N, 2 * action_dim, action_dim)``
+        """
+        with th.no_grad():
+            centre = model.policy.actor(obs)  # (B, N, A)
+        mean, var = clipped_normal_moments(centre, exploration_sigma(model).expand_as(centre))
+        action_dim = centre.shape[-1]
+        eye = th.eye(action_dim, device=obs.device)
+        directions = th.cat([eye, -eye]) * math.sqrt(action_dim)  # (2A, A)
+        return (mean.unsqueeze(2) + directions * var.sqrt().unsqueeze(2)).clamp(-1.0, 1.0)
+
+    def sigma_point_influence(self, obs: th.Tensor, actions: th.Tensor, model: MADDPG) -> th.Tensor:
+        """
+        :meth:`influence` with the ``2 * action_dim`` sigma points (:meth:`sigma_point_actions`) in place of the K
+        random counterfactuals: a deterministic quadrature of the same expectation, one of the amortised
+        network's inputs.
+
+        It costs ``2 A / K`` of the exact score (1/16 with A = 2, K = 64), computed for all source agents in one
+        pass, and follows the MOA and the actors as they train, which the network alone would have to track. It
+        is not the exact score (the mixture over four points is not the mixture over the counterfactual
+        distribution); the network learns what is left and is checked against exact scores.
+
+        :param obs: ``(B, N, obs_dim)``
+        :param actions: ``(B, N, action_dim)`` in [-1, 1]
+        :param model: the host
+        :return: ``(B, N, N)`` nats, zero diagonal
+        """
+        assert self.next_action_model is not None
+        with th.no_grad():
+            factual_mean, factual_var = self.next_action_model(obs, actions)  # (B, N_j, A)
+            mean, var = self.next_action_model.forward_counterfactual_all(
+                obs, actions, self.sigma_point_actions(obs, model)
+            )  # (B, N_i, P, N_j, A)
+            assert factual_var is not None and var is not None
+            kl = gaussian_to_mixture_kl(
+                factual_mean.unsqueeze(1), factual_var.unsqueeze(1), mean.transpose(2, 3), var.transpose(2, 3)
+            ).clamp(min=0.0)  # (B, N_i, N_j)
+        return kl * (1.0 - th.eye(actions.shape[1], device=obs.device))
+
     def influence(
         self, obs: th.Tensor, actions: th.Tensor, model: MADDPG, counterfactuals: th.Tensor | None = None
     ) -> th.Tensor:
@@ -580,6 +662,30 @@ class SocialInfluenceReward(IntrinsicRewardHook):
                 rows.append(kl.clamp(min=0.0))
         kl = th.stack(rows, dim=1)  # (B, N_i, N_j)
         return kl * (1.0 - th.eye(n, device=obs.device))
+
+
+def clipped_normal_moments(mean: th.Tensor, std: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Mean and variance of ``clip(X, -1, 1)`` for ``X ~ N(mean, std^2)``, elementwise (a censored normal).
+
+    The counterfactual actions of Box agents are ``clip(mu_i(o^i) + N(0, sigma^2), -1, 1)``
+    (:meth:`SocialInfluenceReward.counterfactual_actions`); near the bounds the clip moves their mean and
+    shrinks their spread.
+
+    :param mean: the normal's mean
+    :param std: its standard deviation, positive
+    :return: the clipped variable's mean and variance, shaped as the broadcast of the inputs
+    """
+    normal = th.distributions.Normal(0.0, 1.0)
+    low, high = (-1.0 - mean) / std, (1.0 - mean) / std
+    cdf_low, cdf_high = normal.cdf(low), normal.cdf(high)
+    pdf_low, pdf_high = normal.log_prob(low).exp(), normal.log_prob(high).exp()
+    inside = cdf_high - cdf_low
+    first = (cdf_low * -1.0) + (1.0 - cdf_high) + mean * inside + std * (pdf_low - pdf_high)
+    # E[X^2 1{-1 < X < 1}] = (mean^2 + std^2) P(inside) + std ((mean - 1) phi(low) - (mean + 1) phi(high)).
+    second = cdf_low + (1.0 - cdf_high) + (mean.square() + std.square()) * inside
+    second = second + std * ((mean - 1.0) * pdf_low - (mean + 1.0) * pdf_high)
+    return first, (second - first.square()).clamp(min=0.0)
 
 
 def _unchanged(inputs: th.Tensor) -> th.Tensor:
