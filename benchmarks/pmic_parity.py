@@ -9,6 +9,11 @@ from 500k on, each of our runs is placed against the release's runs of the same 
 above the range of its seeds there (the release logs every 10 episodes, so its value at a step is the last one
 logged at or before it).
 
+With ``--swap``, the curves of the release's own training loop run on our env (``benchmarks.pmic_release_swap``,
+read by ``benchmarks.pmic_release_curves``) are placed against the release's range the same way
+(``swap_placement``) and drawn beside both: the release's algorithm on our env, which tells whether anything
+of our env around a step makes our runs differ from the release's.
+
 PMIC's published points are read off its README figure (MPE predator-prey, 3 agents, 5 seeds): they are
 approximate and drawn only to mark the scale.
 
@@ -139,8 +144,13 @@ def plot(
     release: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]],
     ours: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]],
     path: pathlib.Path,
+    swap: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
 ) -> None:
-    """One panel per method: release seeds, our seeds and PMIC's published points, in PMIC's metric."""
+    """
+    One panel per method: release seeds, our seeds and PMIC's published points, in PMIC's metric.
+
+    :param swap: the release's loop on our env (``--swap``), drawn too when given
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -152,6 +162,9 @@ def plot(
             ax.plot(steps, values, color="tab:gray", lw=1.0, label="PMIC release" if index == 0 else None)
         for index, (_seed, (steps, values)) in enumerate(sorted(ours.get(method, {}).items())):
             ax.plot(steps, values, color="tab:blue", lw=1.2, label="this project" if index == 0 else None)
+        for index, (_seed, (steps, values)) in enumerate(sorted((swap or {}).get(method, {}).items())):
+            ax.plot(steps, values, color="tab:orange", lw=1.2, ls="--",
+                    label="PMIC release's loop on this project's env" if index == 0 else None)  # fmt: skip
         published = PUBLISHED[method]
         ax.scatter(list(published), list(published.values()), marker="x", color="tab:red", zorder=3,
                    label="PMIC's paper (read off its figure)")  # fmt: skip
@@ -176,13 +189,17 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].strip())
     parser.add_argument("--release", type=pathlib.Path, required=True, help="CSV of benchmarks.pmic_release_curves")
     parser.add_argument("--grid", type=pathlib.Path, required=True, help="the pmic_protocol grid's run folder")
+    parser.add_argument("--swap", type=pathlib.Path, default=None,
+                        help="CSV of benchmarks.pmic_release_curves for the release's loop on our env (pmic_release_swap)")
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS)
     args = parser.parse_args(argv)
     release, ours = read_release(args.release), read_ours(args.grid)
+    swap = read_release(args.swap) if args.swap is not None else None
     rows = placement(release, ours)
     summary = {
         "command": "python -m benchmarks.pmic_parity --release "
-        f"{args.release.as_posix()} --grid {args.grid.as_posix()}",
+        f"{args.release.as_posix()} --grid {args.grid.as_posix()}"
+        + (f" --swap {args.swap.as_posix()}" if args.swap is not None else ""),
         "metric": "mean of the last 1000 training episodes' predator-0 return (PMIC's data/reward)",
         "machine": f"{platform.machine()}, {platform.python_version()}",
         "release_runs_last_step": _last_steps(release),
@@ -190,14 +207,18 @@ def main(argv: list[str] | None = None) -> None:
         "published": {method: {str(step): value for step, value in points.items()} for method, points in PUBLISHED.items()},
         "placement": rows,
     }
+    if swap is not None:
+        summary["swap_runs_last_step"] = _last_steps(swap)
+        summary["swap_placement"] = placement(release, swap)
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "parity.json", json.dumps(summary, indent=2) + "\n")
-    plot(release, ours, args.out / "parity.png")
-    for row in rows:
-        print(
-            f"{row['method']:6s} {row['step']:>9,d} seed {row['our_seed']}: ours {row['ours']:6.2f}, release "
-            f"[{row['release_min']:.2f}, {row['release_max']:.2f}] over {row['release_seeds']} seed(s): {row['where']}"
-        )
+    plot(release, ours, args.out / "parity.png", swap)
+    for label, placed in (("ours", rows), ("swap", summary.get("swap_placement", []))):
+        for row in placed:
+            print(
+                f"{row['method']:6s} {row['step']:>9,d} seed {row['our_seed']}: {label} {row['ours']:6.2f}, release "
+                f"[{row['release_min']:.2f}, {row['release_max']:.2f}] over {row['release_seeds']} seed(s): {row['where']}"
+            )
 
 
 if __name__ == "__main__":

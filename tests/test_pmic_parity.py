@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import pathlib
+
 import numpy as np
 
-from benchmarks.pmic_parity import placement, value_at
+from benchmarks.pmic_parity import main, placement, value_at
 
 
 def test_value_is_the_last_one_logged_at_or_before_the_step() -> None:
@@ -30,3 +33,29 @@ def test_each_run_is_below_inside_or_above_the_release_range() -> None:
     assert {row["step"] for row in rows if row["our_seed"] == 2} == {500_000, 750_000}
     assert all((row["release_min"], row["release_max"], row["release_seeds"]) == (4.0, 6.0, 2) for row in rows)
     assert len(rows) == 7 + 7 + 2  # 500k..2M is 7 steps
+
+
+def test_swap_runs_are_placed_against_the_release_range_and_kept_apart_from_ours(tmp_path: pathlib.Path) -> None:
+    header = "step,data_reward,run,seed,max_adv_c,min_adv_c\n"
+    release = tmp_path / "release.csv"
+    release.write_text(header + "".join(f"{s},{v},r{seed},{seed},0.0,0.0\n" for seed, v in ((1, 4.0), (2, 6.0))
+                                        for s in range(250_000, 1_000_001, 250_000)))
+    swap = tmp_path / "swap.csv"
+    swap.write_text(header + "".join(f"{s},{7.0 if s < 1_000_000 else 5.0},w1,1,0.0,0.0\n"
+                                     for s in range(250_000, 1_000_001, 250_000)))
+    grid = tmp_path / "runs"
+    run = grid / "PredatorPrey3_maddpg_pmic_protocol_seed0"
+    run.mkdir(parents=True)
+    (run / "evaluations.csv").write_text(
+        "timesteps,mean_return,std_return,train_mean_return,wall_time_s\n"
+        + "".join(f"{s},1.0,0.0,3.0,1.0\n" for s in range(20_000, 1_000_001, 20_000))
+    )
+    main(["--release", str(release), "--grid", str(grid), "--swap", str(swap), "--out", str(tmp_path / "out")])
+    summary = json.loads((tmp_path / "out" / "parity.json").read_text())
+    assert [(row["step"], row["where"]) for row in summary["swap_placement"]] == [
+        (500_000, "above"), (750_000, "above"), (1_000_000, "inside")
+    ]
+    assert {row["where"] for row in summary["placement"]} == {"below"}  # ours, not mixed with the swap
+    assert summary["swap_runs_last_step"] == {"MADDPG": {"1": 1_000_000}}
+    assert summary["command"].endswith(f"--swap {swap.as_posix()}")
+    assert (tmp_path / "out" / "parity.png").stat().st_size > 0
