@@ -71,8 +71,8 @@ AMORTIZER_OPTIONS: tuple[str, ...] = tuple(
 #: states) stayed below a correlation of 0.8 with fresh exact bonuses over the first 200 updates. A wider
 #: network on a memory of the latest 64 updates' states, reading the sigma-point score among its inputs
 #: (:meth:`SocialInfluenceReward.amortizer_inputs`), follows them at 0.99 with 4 steps per update
-#: (``benchmarks/results/si_amortized_throughput.json``); 8 steps reach 0.995 at up to 12 % more time per env
-#: step (``si_amortized_train_steps.json``).
+#: (``benchmarks/results/si_amortized_throughput.json``); 8 steps reach 0.995 (``si_amortized_train_steps.json``)
+#: for twice the network's training time.
 SI_AMORTIZER_DEFAULTS: dict[str, Any] = {
     "net_arch": (128, 128),
     "memory_size": 4096,
@@ -467,7 +467,7 @@ class SocialInfluenceReward(IntrinsicRewardHook):
         if not model.spec.discrete:
             n = model.spec.n_agents
             off_diagonal = ~th.eye(n, dtype=th.bool, device=obs.device)
-            columns.append(th.log1p(self.sigma_point_influence(obs, actions, model)[:, off_diagonal]))
+            columns.append(th.log1p(self.sigma_point_influence(obs, actions, model, centre)[:, off_diagonal]))
         return th.cat(columns, dim=-1)
 
     # --- the hook ------------------------------------------------------------------------------------
@@ -583,7 +583,7 @@ class SocialInfluenceReward(IntrinsicRewardHook):
         noise = th.randn(shape, generator=generator, device=obs.device) * exploration_sigma(model).unsqueeze(1)
         return (logits.unsqueeze(2) + noise).clamp(-1.0, 1.0)
 
-    def sigma_point_actions(self, obs: th.Tensor, model: MADDPG) -> th.Tensor:
+    def sigma_point_actions(self, obs: th.Tensor, model: MADDPG, centre: th.Tensor | None = None) -> th.Tensor:
         """
         ``2 * action_dim`` deterministic counterfactual actions per agent with the moments of the random ones (Box).
 
@@ -595,17 +595,21 @@ class SocialInfluenceReward(IntrinsicRewardHook):
 
         :param obs: ``(B, N, obs_dim)``
         :param model: the host (current actors, exploration noise)
+        :param centre: the actors' outputs at ``obs`` when the caller has them (``None``: computed here)
         :return: ``(B, N, 2 * action_dim, action_dim)``
         """
-        with th.no_grad():
-            centre = model.policy.actor(obs)  # (B, N, A)
+        if centre is None:
+            with th.no_grad():
+                centre = model.policy.actor(obs)  # (B, N, A)
         mean, var = clipped_normal_moments(centre, exploration_sigma(model).expand_as(centre))
         action_dim = centre.shape[-1]
         eye = th.eye(action_dim, device=obs.device)
         directions = th.cat([eye, -eye]) * math.sqrt(action_dim)  # (2A, A)
         return (mean.unsqueeze(2) + directions * var.sqrt().unsqueeze(2)).clamp(-1.0, 1.0)
 
-    def sigma_point_influence(self, obs: th.Tensor, actions: th.Tensor, model: MADDPG) -> th.Tensor:
+    def sigma_point_influence(
+        self, obs: th.Tensor, actions: th.Tensor, model: MADDPG, centre: th.Tensor | None = None
+    ) -> th.Tensor:
         """
         :meth:`influence` with the ``2 * action_dim`` sigma points (:meth:`sigma_point_actions`) in place of the K
         random counterfactuals: a deterministic quadrature of the same expectation, one of the amortised
@@ -619,13 +623,14 @@ class SocialInfluenceReward(IntrinsicRewardHook):
         :param obs: ``(B, N, obs_dim)``
         :param actions: ``(B, N, action_dim)`` in [-1, 1]
         :param model: the host
+        :param centre: the actors' outputs at ``obs`` when the caller has them (see :meth:`sigma_point_actions`)
         :return: ``(B, N, N)`` nats, zero diagonal
         """
         assert self.next_action_model is not None
         with th.no_grad():
             factual_mean, factual_var = self.next_action_model(obs, actions)  # (B, N_j, A)
             mean, var = self.next_action_model.forward_counterfactual_all(
-                obs, actions, self.sigma_point_actions(obs, model)
+                obs, actions, self.sigma_point_actions(obs, model, centre)
             )  # (B, N_i, P, N_j, A)
             assert factual_var is not None and var is not None
             kl = gaussian_to_mixture_kl(
@@ -681,7 +686,7 @@ def clipped_normal_moments(mean: th.Tensor, std: th.Tensor) -> tuple[th.Tensor, 
     cdf_low, cdf_high = normal.cdf(low), normal.cdf(high)
     pdf_low, pdf_high = normal.log_prob(low).exp(), normal.log_prob(high).exp()
     inside = cdf_high - cdf_low
-    first = (cdf_low * -1.0) + (1.0 - cdf_high) + mean * inside + std * (pdf_low - pdf_high)
+    first = -cdf_low + (1.0 - cdf_high) + mean * inside + std * (pdf_low - pdf_high)
     # E[X^2 1{-1 < X < 1}] = (mean^2 + std^2) P(inside) + std ((mean - 1) phi(low) - (mean + 1) phi(high)).
     second = cdf_low + (1.0 - cdf_high) + (mean.square() + std.square()) * inside
     second = second + std * ((mean - 1.0) * pdf_low - (mean + 1.0) * pdf_high)
