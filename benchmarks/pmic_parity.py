@@ -12,7 +12,9 @@ logged at or before it).
 With ``--swap``, the curves of the release's own training loop run on our env (``benchmarks.pmic_release_swap``,
 read by ``benchmarks.pmic_release_curves``) are placed against the release's range the same way
 (``swap_placement``) and drawn beside both: the release's algorithm on our env, which tells whether anything
-of our env around a step makes our runs differ from the release's.
+of our env around a step makes our runs differ from the release's. With ``--reverse``, the runs of
+``benchmarks.pmic_release_reverse`` (the grid's MADDPG trained on the release's env, a folder laid out as the
+grid's) are placed and drawn the same way (``reverse_placement``): our algorithm on the release's env.
 
 PMIC's published points are read off its README figure (MPE predator-prey, 3 agents, 5 seeds): they are
 approximate and drawn only to mark the scale.
@@ -145,11 +147,13 @@ def plot(
     ours: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]],
     path: pathlib.Path,
     swap: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
+    reverse: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
 ) -> None:
     """
     One panel per method: release seeds, our seeds and PMIC's published points, in PMIC's metric.
 
     :param swap: the release's loop on our env (``--swap``), drawn too when given
+    :param reverse: our MADDPG on the release's env (``--reverse``), drawn too when given
     """
     import matplotlib
 
@@ -165,6 +169,9 @@ def plot(
         for index, (_seed, (steps, values)) in enumerate(sorted((swap or {}).get(method, {}).items())):
             ax.plot(steps, values, color="tab:orange", lw=1.2, ls="--",
                     label="PMIC release's loop on this project's env" if index == 0 else None)  # fmt: skip
+        for index, (_seed, (steps, values)) in enumerate(sorted((reverse or {}).get(method, {}).items())):
+            ax.plot(steps, values, color="tab:green", lw=1.2, ls=":",
+                    label="this project's MADDPG on PMIC release's env" if index == 0 else None)  # fmt: skip
         published = PUBLISHED[method]
         ax.scatter(list(published), list(published.values()), marker="x", color="tab:red", zorder=3,
                    label="PMIC's paper (read off its figure)")  # fmt: skip
@@ -191,15 +198,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--grid", type=pathlib.Path, required=True, help="the pmic_protocol grid's run folder")
     parser.add_argument("--swap", type=pathlib.Path, default=None,
                         help="CSV of benchmarks.pmic_release_curves for the release's loop on our env (pmic_release_swap)")
+    parser.add_argument("--reverse", type=pathlib.Path, default=None,
+                        help="folder of benchmarks.pmic_release_reverse's runs (our MADDPG on the release's env)")
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS)
     args = parser.parse_args(argv)
     release, ours = read_release(args.release), read_ours(args.grid)
     swap = read_release(args.swap) if args.swap is not None else None
+    reverse = read_ours(args.reverse) if args.reverse is not None else None
     rows = placement(release, ours)
-    summary = {
+    summary: dict[str, Any] = {
         "command": "python -m benchmarks.pmic_parity --release "
         f"{args.release.as_posix()} --grid {args.grid.as_posix()}"
-        + (f" --swap {args.swap.as_posix()}" if args.swap is not None else ""),
+        + (f" --swap {args.swap.as_posix()}" if args.swap is not None else "")
+        + (f" --reverse {args.reverse.as_posix()}" if args.reverse is not None else ""),
         "metric": "mean of the last 1000 training episodes' predator-0 return (PMIC's data/reward)",
         "machine": f"{platform.machine()}, {platform.python_version()}",
         "release_runs_last_step": _last_steps(release),
@@ -210,10 +221,14 @@ def main(argv: list[str] | None = None) -> None:
     if swap is not None:
         summary["swap_runs_last_step"] = _last_steps(swap)
         summary["swap_placement"] = placement(release, swap)
+    if reverse is not None:
+        summary["reverse_runs_last_step"] = _last_steps(reverse)
+        summary["reverse_placement"] = placement(release, reverse)
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "parity.json", json.dumps(summary, indent=2) + "\n")
-    plot(release, ours, args.out / "parity.png", swap)
-    for label, placed in (("ours", rows), ("swap", summary.get("swap_placement", []))):
+    plot(release, ours, args.out / "parity.png", swap, reverse)
+    labelled = (("ours", rows), ("swap", summary.get("swap_placement", [])), ("reverse", summary.get("reverse_placement", [])))
+    for label, placed in labelled:
         for row in placed:
             print(
                 f"{row['method']:6s} {row['step']:>9,d} seed {row['our_seed']}: {label} {row['ours']:6.2f}, release "

@@ -59,3 +59,30 @@ def test_swap_runs_are_placed_against_the_release_range_and_kept_apart_from_ours
     assert summary["swap_runs_last_step"] == {"MADDPG": {"1": 1_000_000}}
     assert summary["command"].endswith(f"--swap {swap.as_posix()}")
     assert (tmp_path / "out" / "parity.png").stat().st_size > 0
+
+
+def test_reverse_runs_are_read_from_a_grid_folder_and_placed_apart(tmp_path: pathlib.Path) -> None:
+    header = "step,data_reward,run,seed,max_adv_c,min_adv_c\n"
+    release = tmp_path / "release.csv"
+    release.write_text(header + "".join(f"{s},{v},r{seed},{seed},0.0,0.0\n" for seed, v in ((1, 4.0), (2, 6.0))
+                                        for s in range(250_000, 1_000_001, 250_000)))  # fmt: skip
+
+    def grid_folder(name: str, value_of: dict[int, float]) -> pathlib.Path:
+        for seed, value in value_of.items():
+            run = tmp_path / name / f"PredatorPrey3_maddpg_pmic_protocol_seed{seed}"
+            run.mkdir(parents=True)
+            (run / "evaluations.csv").write_text(
+                "timesteps,mean_return,std_return,train_mean_return,wall_time_s\n"
+                + "".join(f"{s},1.0,0.0,{value},1.0\n" for s in range(20_000, 1_000_001, 20_000))
+            )
+        return tmp_path / name
+
+    grid, reverse = grid_folder("grid", {0: 9.0}), grid_folder("reverse", {0: 5.0, 1: 3.0})
+    main(["--release", str(release), "--grid", str(grid), "--reverse", str(reverse), "--out", str(tmp_path / "out")])
+    summary = json.loads((tmp_path / "out" / "parity.json").read_text())
+    placed = {(row["our_seed"], row["step"]): row["where"] for row in summary["reverse_placement"]}
+    assert placed == {(0, 500_000): "inside", (0, 750_000): "inside", (0, 1_000_000): "inside",
+                      (1, 500_000): "below", (1, 750_000): "below", (1, 1_000_000): "below"}  # fmt: skip
+    assert {row["where"] for row in summary["placement"]} == {"above"}
+    assert summary["reverse_runs_last_step"] == {"MADDPG": {"0": 1_000_000, "1": 1_000_000}}
+    assert "swap_placement" not in summary and summary["command"].endswith(f"--reverse {reverse.as_posix()}")
