@@ -14,7 +14,8 @@ force ``a * accel`` (``multiagent/environment.py``, ``discrete_action_space`` br
 
 The release's env has no random generator of its own: its resets and its prey draw from NumPy's global one,
 which the learner's exploration noise and replay sampling also draw from, as in the release. ``reset(seed=s)``
-therefore seeds NumPy's global generator with ``s``.
+therefore seeds NumPy's global generator with ``s``. With ``generator="own"`` the scenario draws from a
+generator of the env's own instead, as our env does, which separates the env from that shared stream.
 """
 
 from __future__ import annotations
@@ -33,15 +34,31 @@ from gymnasium import spaces
 RELEASE_SCENARIO = "simple_tag_coop_partial_obs_3_agents"
 #: what an entity of the release's world holds of its state (``multiagent/core.py``, ``EntityState``, ``AgentState``)
 ENTITY_STATE = ("p_pos", "p_vel", "c")
+#: where :class:`ReleaseJointEnv`'s resets and prey draw from
+GENERATORS = ("global", "own")
 #: the name the release's scenario module is registered under (the release loads it under the name ``''``)
 SCENARIO_MODULE = "pmic_release_scenario"
 
 
-def make_release_env(release: Path) -> Any:
+class _NumpyWithOwnRandom:
+    """NumPy as a module's ``np``, with ``np.random`` replaced by a generator of the module's own."""
+
+    def __init__(self, random: np.random.RandomState) -> None:
+        self.random = random
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(np, name)
+
+
+def make_release_env(release: Path, random_state: np.random.RandomState | None = None) -> Any:
     """
     The release's ``MultiAgentEnv`` of its partially observed 3-predator scenario, built as its ``make_env`` does.
 
     :param release: the folder of the release (holding ``multiagent/``)
+    :param random_state: ``None``: the scenario draws from NumPy's global generator, as in the release; otherwise
+        a fresh copy of the scenario module whose ``np.random`` is this generator (its resets and its prey are the
+        only draws of the release's env: ``multiagent/core.py`` draws only for action noise, which this scenario
+        does not set)
     :return: the release's env
     :raises FileNotFoundError: when the folder has no scenario file
     """
@@ -52,13 +69,16 @@ def make_release_env(release: Path) -> Any:
         sys.path.insert(0, str(release))
     from multiagent.environment import MultiAgentEnv  # the release's package, from its folder
 
-    module = sys.modules.get(SCENARIO_MODULE)
+    module = sys.modules.get(SCENARIO_MODULE) if random_state is None else None
     if module is None:
         spec = importlib.util.spec_from_file_location(SCENARIO_MODULE, scenario_file)
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
-        sys.modules[SCENARIO_MODULE] = module
+        if random_state is None:
+            sys.modules[SCENARIO_MODULE] = module
         spec.loader.exec_module(module)
+        if random_state is not None:
+            module.np = _NumpyWithOwnRandom(random_state)  # type: ignore[attr-defined]
     scenario = module.Scenario()
     with contextlib.redirect_stdout(io.StringIO()):  # make_world prints every agent's view radius
         world = scenario.make_world()
@@ -76,17 +96,26 @@ class ReleaseJointEnv(gym.Env):
 
     :param release: the folder of PMIC's release
     :param max_cycles: steps per episode (25 in the release, ``run_maxminMADDPG.py:404``)
+    :param generator: where the env's resets and prey draw from: ``"global"``, NumPy's global generator, which
+        the learner's noise and replay sampling also draw from (the release); ``"own"``, a ``RandomState`` of
+        this env's own, seeded by ``reset(seed=...)``, as our env has
     :param release_env: an already built release env (default: :func:`make_release_env` of ``release``)
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, release: str | Path, max_cycles: int = 25, release_env: Any = None) -> None:
+    def __init__(self, release: str | Path, max_cycles: int = 25, generator: str = "global", release_env: Any = None) -> None:
         if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
             raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
+        if generator not in GENERATORS:
+            raise ValueError(f"generator must be one of {GENERATORS}, got {generator!r}")
         self.release = str(release)
         self.max_cycles = max_cycles
-        self.release_env = make_release_env(Path(release)) if release_env is None else release_env
+        self.generator = generator
+        self.random_state = np.random.RandomState() if generator == "own" else None
+        if release_env is None:
+            release_env = make_release_env(Path(release), self.random_state)
+        self.release_env = release_env
         self.n_agents = int(self.release_env.n)
         obs_dim = int(self.release_env.observation_space[0].shape[0])
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.n_agents, obs_dim), np.float32)
@@ -96,7 +125,8 @@ class ReleaseJointEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         if seed is not None:
-            np.random.seed(seed)  # the release's env draws from NumPy's global generator only
+            # The release's env draws from NumPy's global generator only, unless it was given its own.
+            (np.random if self.random_state is None else self.random_state).seed(seed)
         self.steps = 0
         return self._joint(self.release_env.reset()), {}
 
@@ -131,11 +161,15 @@ class ReleaseJointEnv(gym.Env):
             }
             for entity in self._entities()
         ]
-        return {"release": self.release, "max_cycles": self.max_cycles, "steps": self.steps,
-                "time": self.release_env.time, "entities": entities}  # fmt: skip
+        random_state = None if self.random_state is None else self.random_state.get_state()
+        return {"release": self.release, "max_cycles": self.max_cycles, "generator": self.generator,
+                "random_state": random_state, "steps": self.steps, "time": self.release_env.time,
+                "entities": entities}  # fmt: skip
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["release"], state["max_cycles"])  # type: ignore[misc]
+        self.__init__(state["release"], state["max_cycles"], state["generator"])  # type: ignore[misc]
+        if self.random_state is not None:
+            self.random_state.set_state(state["random_state"])
         self.steps = state["steps"]
         self.release_env.time = state["time"]
         for entity, saved in zip(self._entities(), state["entities"], strict=True):

@@ -19,7 +19,9 @@ release's folder (the env files are the release's, unchanged)::
 Each run writes ``<out>/PredatorPrey3_maddpg_pmic_protocol_seed<seed>/`` with the grid's files
 (``evaluations.csv`` with ``train_mean_return``, PMIC's metric; ``episodes.csv``; ``run.json``; checkpoints);
 started again, it continues from its newest checkpoint. ``benchmarks.pmic_parity --reverse <out>`` places it
-against the release's seed band.
+against the release's seed band. With ``--generator own`` the release's env draws its resets and prey from a
+generator of its own, as ours does, instead of NumPy's global one, which it shares with the learner's noise and
+replay sampling in the release; use another ``--out`` for those runs.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from pathlib import Path
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from benchmarks.pmic_release_env import ReleaseJointEnv
+from benchmarks.pmic_release_env import GENERATORS, ReleaseJointEnv
 from sb3_scic.experiments.grids import GRIDS, RunSpec
 from sb3_scic.experiments.run import ExperimentRun, RunSettings
 
@@ -51,16 +53,19 @@ class ReleaseEnvRun(ExperimentRun):
     :param run_dir: its folder
     :param settings: the grid's evaluation and checkpoint settings
     :param release: the folder of PMIC's release
+    :param generator: where the release env's resets and prey draw from (:class:`ReleaseJointEnv`): NumPy's
+        global generator, as in the release, or one of the env's own
     """
 
-    def __init__(self, spec: RunSpec, run_dir: Path, settings: RunSettings, release: Path) -> None:
+    def __init__(self, spec: RunSpec, run_dir: Path, settings: RunSettings, release: Path, generator: str = "global") -> None:
         self.release = release
+        self.generator = generator
         super().__init__(spec, run_dir, settings)
 
     def start(self) -> None:
         self.env.close()
-        self.env = DummyVecEnv([lambda: Monitor(ReleaseJointEnv(self.release))])
-        # The first reset seeds NumPy's global generator, the only one the release's env draws from.
+        self.env = DummyVecEnv([lambda: Monitor(ReleaseJointEnv(self.release, generator=self.generator))])
+        # The first reset seeds the generator the release's env draws from.
         self.env.seed(self.spec.seed)
         self.model.set_env(self.env)
         super().start()
@@ -91,14 +96,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-freq", type=int, default=None, help="default: the pmic_protocol grid's")
     parser.add_argument("--checkpoint-freq", type=int, default=None, help="default: the pmic_protocol grid's")
     parser.add_argument("--eval-episodes", type=int, default=None, help="default: the task's (100)")
+    parser.add_argument("--generator", choices=GENERATORS, default="global",
+                        help="what the release env draws its resets and prey from: NumPy's global generator (the "
+                        "release) or one of its own (as our env)")  # fmt: skip
     args = parser.parse_args(argv)
     timesteps = int(args.timesteps)
     if not math.isclose(timesteps, args.timesteps):
         parser.error(f"--timesteps must be a whole number of env steps, got {args.timesteps}")
-    spec = RunSpec(grid="pmic_release_env", task=TASK, method=METHOD, seed=args.seed, timesteps=timesteps,
+    grid = "pmic_release_env" if args.generator == "global" else f"pmic_release_env_{args.generator}_generator"
+    spec = RunSpec(grid=grid, task=TASK, method=METHOD, seed=args.seed, timesteps=timesteps,
                    eval_episodes=args.eval_episodes)  # fmt: skip
     settings = run_settings(args.eval_freq, args.checkpoint_freq)
-    run = ReleaseEnvRun(spec, args.out / spec.run_id, settings, args.release.resolve())
+    run = ReleaseEnvRun(spec, args.out / spec.run_id, settings, args.release.resolve(), args.generator)
     resumed = run.resume()
     how = f"resumed from {resumed}" if resumed else "started"
     print(f"{spec.run_id}: {how} at {run.timesteps} env steps", flush=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+import sys
 from types import SimpleNamespace
 from typing import Any
 
@@ -71,7 +72,7 @@ def test_reset_seed_seeds_numpys_global_generator() -> None:
 
 
 def test_pickle_keeps_every_entity_state_and_the_step_count(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(release_env_module, "make_release_env", lambda release: _DrawingEnv())
+    monkeypatch.setattr(release_env_module, "make_release_env", lambda release, random_state: _DrawingEnv())
     env = ReleaseJointEnv("some/release", max_cycles=25)
     for entity in env._entities():
         entity.state.p_vel = np.random.uniform(-1, 1, 2)
@@ -88,3 +89,85 @@ def test_pickle_keeps_every_entity_state_and_the_step_count(monkeypatch: pytest.
 def test_a_folder_without_the_release_is_an_error(tmp_path: Any) -> None:
     with pytest.raises(FileNotFoundError, match=r"simple_tag_coop_partial_obs_3_agents\.py"):
         ReleaseJointEnv(tmp_path)
+
+
+FAKE_ENVIRONMENT = '''
+class MultiAgentEnv:
+    def __init__(self, world, reset_callback, reward_callback, observation_callback):
+        self.world, self.reset_callback, self.observation_callback = world, reset_callback, observation_callback
+        self.n, self.time = 3, 0
+        self.observation_space = [type("Space", (), {"shape": (2,)})] * 3
+
+    def reset(self):
+        self.reset_callback(self.world)
+        return [self.observation_callback(agent, self.world) for agent in self.world.agents[:3]]
+'''
+FAKE_SCENARIO = '''
+import types
+
+import numpy as np
+
+
+class Scenario:
+    def make_world(self):
+        def entity():
+            return types.SimpleNamespace(state=types.SimpleNamespace(p_pos=None, p_vel=None, c=None))
+
+        world = types.SimpleNamespace(agents=[entity() for _ in range(4)], landmarks=[entity() for _ in range(2)])
+        self.reset_world(world)
+        return world
+
+    def reset_world(self, world):
+        for agent in world.agents:
+            agent.state.p_pos = np.random.uniform(-1, 1, 2)
+
+    def reward(self, agent, world):
+        return 0.0
+
+    def observation(self, agent, world):
+        return agent.state.p_pos
+'''
+
+
+@pytest.fixture
+def fake_release(tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> Any:
+    """A release folder whose scenario draws its resets from ``np.random``, as the release's does."""
+    scenarios = tmp_path / "multiagent" / "scenarios"
+    scenarios.mkdir(parents=True)
+    (tmp_path / "multiagent" / "__init__.py").write_text("")
+    (tmp_path / "multiagent" / "environment.py").write_text(FAKE_ENVIRONMENT)
+    (scenarios / "simple_tag_coop_partial_obs_3_agents.py").write_text(FAKE_SCENARIO)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in ("multiagent", "multiagent.environment", release_env_module.SCENARIO_MODULE):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    yield tmp_path
+    for name in ("multiagent", "multiagent.environment", release_env_module.SCENARIO_MODULE):
+        sys.modules.pop(name, None)
+
+
+def test_own_generator_leaves_numpys_global_one_alone(fake_release: Any) -> None:
+    own = ReleaseJointEnv(fake_release, generator="own")
+    np.random.seed(11)
+    before = np.random.get_state()[1].copy()
+    first, _ = own.reset(seed=3)
+    second, _ = own.reset()
+    again, _ = own.reset(seed=3)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, second)
+    shared = ReleaseJointEnv(fake_release)  # the release's: the global generator
+    shared_first, _ = shared.reset(seed=3)
+    np.testing.assert_array_equal(shared_first, first)  # the same draws from a generator seeded alike
+    assert not np.array_equal(np.random.get_state()[1], before)
+
+
+def test_pickle_keeps_the_own_generator_where_it_was(fake_release: Any) -> None:
+    env = ReleaseJointEnv(fake_release, generator="own")
+    env.reset(seed=5)
+    restored = pickle.loads(pickle.dumps(env))
+    np.testing.assert_array_equal(restored.reset()[0], env.reset()[0])
+
+
+def test_an_unknown_generator_is_an_error() -> None:
+    with pytest.raises(ValueError, match="generator must be one of"):
+        ReleaseJointEnv("unused", generator="shared", release_env=_DrawingEnv())
