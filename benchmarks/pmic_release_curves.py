@@ -9,6 +9,9 @@ the prey per step). Its run folders are named ``PMIC_<MI_update_freq>_<max_adv_c
 Example::
 
     python -m benchmarks.pmic_release_curves /path/to/pmic_release/tensorboard curves.csv --max-step 2000000
+
+With ``--merge`` the CSV keeps the rows it has of other runs and gets those of the runs read, replacing any it
+had of them: runs trained at different times (and whose tensorboard folders were not all kept) go into one CSV.
 """
 
 from __future__ import annotations
@@ -132,6 +135,23 @@ def write_csv(rows: list[dict[str, object]], out: pathlib.Path) -> None:
         writer.writerows(rows)
 
 
+def merge(rows: list[dict[str, object]], existing: pathlib.Path) -> list[dict[str, object]]:
+    """
+    The rows of an existing CSV of other runs, followed by ``rows``.
+
+    :param rows: as returned by :func:`collect`
+    :param existing: a CSV written by :func:`write_csv`; its rows of the runs in ``rows`` are dropped
+    :return: the merged rows, the existing ones first, in their order
+    """
+    replaced = {row["run"] for row in rows}
+    with existing.open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        if tuple(reader.fieldnames or ()) != COLUMNS:
+            raise ValueError(f"{existing} has columns {reader.fieldnames}, expected {list(COLUMNS)}")
+        kept: list[dict[str, object]] = [dict(row) for row in reader if row["run"] not in replaced]
+    return kept + rows
+
+
 def main(argv: list[str] | None = None) -> None:
     """
     :param argv: command-line arguments (``None``: ``sys.argv``)
@@ -145,8 +165,11 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="keep points up to this env step (the release's loop runs to 4e6 steps with no option to stop earlier)",
     )
+    parser.add_argument("--merge", action="store_true", help="keep the CSV's rows of other runs (see above)")
     args = parser.parse_args(argv)
     rows = collect(args.tensorboard_dir, args.max_step)
+    if args.merge and args.out.is_file():
+        rows = merge(rows, args.out)
     write_csv(rows, args.out)
     runs = sorted({str(row["run"]) for row in rows})
     print(f"{len(rows)} points from {len(runs)} run(s) -> {args.out}")
