@@ -15,6 +15,8 @@ read by ``benchmarks.pmic_release_curves``) are placed against the release's ran
 of our env around a step makes our runs differ from the release's. With ``--reverse``, the runs of
 ``benchmarks.pmic_release_reverse`` (the grid's MADDPG trained on the release's env, a folder laid out as the
 grid's) are placed and drawn the same way (``reverse_placement``): our algorithm on the release's env.
+``--reverse-own`` does the same for those runs made with ``--generator own`` (``reverse_own_placement``), where
+the release's env draws its resets and prey from a generator of its own instead of NumPy's global one.
 
 PMIC's published points are read off its README figure (MPE predator-prey, 3 agents, 5 seeds): they are
 approximate and drawn only to mark the scale.
@@ -148,12 +150,14 @@ def plot(
     path: pathlib.Path,
     swap: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
     reverse: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
+    reverse_own: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
 ) -> None:
     """
     One panel per method: release seeds, our seeds and PMIC's published points, in PMIC's metric.
 
     :param swap: the release's loop on our env (``--swap``), drawn too when given
     :param reverse: our MADDPG on the release's env (``--reverse``), drawn too when given
+    :param reverse_own: the same on the release's env with a generator of its own (``--reverse-own``)
     """
     import matplotlib
 
@@ -172,6 +176,9 @@ def plot(
         for index, (_seed, (steps, values)) in enumerate(sorted((reverse or {}).get(method, {}).items())):
             ax.plot(steps, values, color="tab:green", lw=1.2, ls=":",
                     label="this project's MADDPG on PMIC release's env" if index == 0 else None)  # fmt: skip
+        for index, (_seed, (steps, values)) in enumerate(sorted((reverse_own or {}).get(method, {}).items())):
+            ax.plot(steps, values, color="tab:purple", lw=1.2, ls="-.",
+                    label="the same, release's env drawing from its own generator" if index == 0 else None)  # fmt: skip
         published = PUBLISHED[method]
         ax.scatter(list(published), list(published.values()), marker="x", color="tab:red", zorder=3,
                    label="PMIC's paper (read off its figure)")  # fmt: skip
@@ -200,17 +207,21 @@ def main(argv: list[str] | None = None) -> None:
                         help="CSV of benchmarks.pmic_release_curves for the release's loop on our env (pmic_release_swap)")
     parser.add_argument("--reverse", type=pathlib.Path, default=None,
                         help="folder of benchmarks.pmic_release_reverse's runs (our MADDPG on the release's env)")
+    parser.add_argument("--reverse-own", type=pathlib.Path, default=None,
+                        help="folder of benchmarks.pmic_release_reverse's runs with --generator own")
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS)
     args = parser.parse_args(argv)
     release, ours = read_release(args.release), read_ours(args.grid)
     swap = read_release(args.swap) if args.swap is not None else None
     reverse = read_ours(args.reverse) if args.reverse is not None else None
+    reverse_own = read_ours(args.reverse_own) if args.reverse_own is not None else None
     rows = placement(release, ours)
     summary: dict[str, Any] = {
         "command": "python -m benchmarks.pmic_parity --release "
         f"{args.release.as_posix()} --grid {args.grid.as_posix()}"
         + (f" --swap {args.swap.as_posix()}" if args.swap is not None else "")
-        + (f" --reverse {args.reverse.as_posix()}" if args.reverse is not None else ""),
+        + (f" --reverse {args.reverse.as_posix()}" if args.reverse is not None else "")
+        + (f" --reverse-own {args.reverse_own.as_posix()}" if args.reverse_own is not None else ""),
         "metric": "mean of the last 1000 training episodes' predator-0 return (PMIC's data/reward)",
         "machine": f"{platform.machine()}, {platform.python_version()}",
         "release_runs_last_step": _last_steps(release),
@@ -224,10 +235,14 @@ def main(argv: list[str] | None = None) -> None:
     if reverse is not None:
         summary["reverse_runs_last_step"] = _last_steps(reverse)
         summary["reverse_placement"] = placement(release, reverse)
+    if reverse_own is not None:
+        summary["reverse_own_runs_last_step"] = _last_steps(reverse_own)
+        summary["reverse_own_placement"] = placement(release, reverse_own)
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "parity.json", json.dumps(summary, indent=2) + "\n")
-    plot(release, ours, args.out / "parity.png", swap, reverse)
-    labelled = (("ours", rows), ("swap", summary.get("swap_placement", [])), ("reverse", summary.get("reverse_placement", [])))
+    plot(release, ours, args.out / "parity.png", swap, reverse, reverse_own)
+    others = ("swap", "reverse", "reverse_own")
+    labelled = [("ours", rows)] + [(label, summary.get(f"{label}_placement", [])) for label in others]
     for label, placed in labelled:
         for row in placed:
             print(

@@ -86,3 +86,30 @@ def test_reverse_runs_are_read_from_a_grid_folder_and_placed_apart(tmp_path: pat
     assert {row["where"] for row in summary["placement"]} == {"above"}
     assert summary["reverse_runs_last_step"] == {"MADDPG": {"0": 1_000_000, "1": 1_000_000}}
     assert "swap_placement" not in summary and summary["command"].endswith(f"--reverse {reverse.as_posix()}")
+
+
+def test_own_generator_reverse_runs_are_placed_apart_from_the_global_ones(tmp_path: pathlib.Path) -> None:
+    header = "step,data_reward,run,seed,max_adv_c,min_adv_c\n"
+    release = tmp_path / "release.csv"
+    release.write_text(header + "".join(f"{s},{v},r{seed},{seed},0.0,0.0\n" for seed, v in ((1, 4.0), (2, 6.0))
+                                        for s in range(250_000, 1_000_001, 250_000)))  # fmt: skip
+
+    def grid_folder(name: str, value: float, last: int) -> pathlib.Path:
+        run = tmp_path / name / "PredatorPrey3_maddpg_pmic_protocol_seed0"
+        run.mkdir(parents=True)
+        (run / "evaluations.csv").write_text(
+            "timesteps,mean_return,std_return,train_mean_return,wall_time_s\n"
+            + "".join(f"{s},1.0,0.0,{value},1.0\n" for s in range(20_000, last + 1, 20_000))
+        )
+        return tmp_path / name
+
+    grid, reverse = grid_folder("grid", 5.0, 1_000_000), grid_folder("rev", 3.0, 1_000_000)
+    own = grid_folder("own", 7.0, 760_000)
+    main(["--release", str(release), "--grid", str(grid), "--reverse", str(reverse), "--reverse-own", str(own),
+          "--out", str(tmp_path / "out")])  # fmt: skip
+    summary = json.loads((tmp_path / "out" / "parity.json").read_text())
+    placed = {(row["step"], row["where"]) for row in summary["reverse_own_placement"]}
+    assert placed == {(500_000, "above"), (750_000, "above")}
+    assert {row["where"] for row in summary["reverse_placement"]} == {"below"}
+    assert summary["reverse_own_runs_last_step"] == {"MADDPG": {"0": 760_000}}
+    assert summary["command"].endswith(f"--reverse {reverse.as_posix()} --reverse-own {own.as_posix()}")
