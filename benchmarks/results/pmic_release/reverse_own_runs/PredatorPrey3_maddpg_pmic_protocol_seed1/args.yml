@@ -1,0 +1,29 @@
+!!python/object/apply:collections.OrderedDict
+- - - alpha
+    - null
+  - - checkpoint_freq
+    - 100000
+  - - eval_episodes
+    - null
+  - - eval_freq
+    - 20000
+  - - eval_seed
+    - 1000000
+  - - grid
+    - pmic_release_env_own_generator
+  - - hyperparams
+    - {}
+  - - keep_replay_buffer
+    - false
+  - - method
+    - maddpg_pmic_protocol
+  - - method_hyperparams
+    - {}
+  - - overrides
+    - null
+  - - seed
+    - 1
+  - - task
+    - sb3_scic/PredatorPrey3-v0
+  - - timesteps
+    - 1000000
