@@ -15,6 +15,13 @@ logs="${LOGS:-/work/scratch/release_logs}"
 mkdir -p "$runs" "$logs"
 cd "$release"
 export OMP_NUM_THREADS=1 PMIC_CHECKPOINT_EVERY=250000
+# Under sched_autogroup (Linux's default on desktops and many VMs) niceness only ranks the processes of one
+# session against each other, and each session gets an equal share of the CPU: a job started with setsid would
+# compete with an interactive shell as an equal whatever its niceness. When this script leads its own session,
+# lower that session's group as well (the file exists only where the kernel groups by session).
+if [ -w /proc/self/autogroup ] && [ "$(ps -o sid= -p $$ | tr -d ' ')" = "$$" ]; then
+    echo 10 > /proc/self/autogroup
+fi
 for item in "$@"; do
   IFS=: read -r name max_c min_c seed <<< "$item"
   [ -f "$runs/$name.done" ] && continue
