@@ -12,10 +12,16 @@ The team (:func:`chaser_actions`): a predator that sees the prey pushes towards 
 not heads for its own point of a triangle of radius 0.5 around the centre, so that the three spread out and
 the prey, which flees the nearest predators, meets one of them.
 
+With ``--model`` the team is a trained agent instead, acting greedily (``predict(deterministic=True)``): a
+learner's policy may visit states that the scripted team does not, so a difference that only a learned policy
+meets shows there.
+
 It needs an interpreter with the release's packages and this project (as ``benchmarks.pmic_release_reverse``)::
 
     python -m benchmarks.pmic_release_env_stats --release <release folder> --episodes 4000 \\
         --out benchmarks/results/pmic_release/env_stats.json
+    python -m benchmarks.pmic_release_env_stats --release <release folder> --episodes 2000 \\
+        --model <run>/checkpoints/0001000000/model.zip --algo maddpg --out <json>
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import argparse
 import json
 import math
 import platform
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +38,7 @@ import gymnasium as gym
 import numpy as np
 
 from benchmarks.pmic_release_env import ReleaseJointEnv
+from sb3_scic.algorithms import ALGORITHMS
 from sb3_scic.common.atomic_files import atomic_write_text
 
 #: slots of a predator's observation (the release's ``observation``: velocity, position, two landmarks, the two
@@ -59,10 +67,31 @@ def chaser_actions(obs: np.ndarray) -> np.ndarray:
     return np.where(norm > ARRIVED, direction / np.maximum(norm, ARRIVED), 0.0).astype(np.float32)
 
 
-def episode_stats(env: gym.Env, episodes: int, seed: int) -> dict[str, np.ndarray]:
+def greedy_actions(model_path: Path, algo: str) -> Callable[[np.ndarray], np.ndarray]:
     """
-    Run the scripted team for ``episodes`` episodes, seeding only the first reset.
+    A trained agent's greedy joint action, as a team for :func:`episode_stats`.
 
+    :param model_path: a saved model (``.zip``) of one of the project's algorithms
+    :param algo: its name in :data:`sb3_scic.algorithms.ALGORITHMS`
+    """
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo must be one of {sorted(ALGORITHMS)}, got {algo!r}")
+    model = ALGORITHMS[algo].load(model_path, device="cpu")
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        action, _ = model.predict(obs, deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+    return act
+
+
+def episode_stats(
+    env: gym.Env, episodes: int, seed: int, act: Callable[[np.ndarray], np.ndarray] = chaser_actions
+) -> dict[str, np.ndarray]:
+    """
+    Run a fixed team for ``episodes`` episodes, seeding only the first reset.
+
+    :param act: the team's joint action for a joint observation (default: the scripted :func:`chaser_actions`)
     :return: per episode: ``return``, ``rewarded_steps`` (steps with a reward) and ``seen_steps`` (predator-steps
         with the prey in view)
     """
@@ -72,7 +101,7 @@ def episode_stats(env: gym.Env, episodes: int, seed: int) -> dict[str, np.ndarra
         total, rewarded, seen, done = 0.0, 0, 0, False
         while not done:
             seen += int(np.any(obs[:, PREY_POSITION] != 0.0, axis=1).sum())
-            obs, reward, terminated, truncated, _ = env.step(chaser_actions(obs))
+            obs, reward, terminated, truncated, _ = env.step(act(obs))
             total += float(reward)
             rewarded += int(float(reward) > 0)
             done = terminated or truncated
@@ -107,15 +136,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--release", type=Path, required=True, help="the folder of PMIC's release")
     parser.add_argument("--episodes", type=int, default=4000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--model", type=Path, default=None, help="a trained agent's .zip (default: the scripted team)")
+    parser.add_argument("--algo", default="maddpg", help="the trained agent's algorithm (with --model)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
-    ours = episode_stats(gym.make("sb3_scic/PredatorPrey3-v0"), args.episodes, args.seed)
-    release = episode_stats(ReleaseJointEnv(args.release.resolve()), args.episodes, args.seed)
+    act = chaser_actions if args.model is None else greedy_actions(args.model, args.algo)
+    ours = episode_stats(gym.make("sb3_scic/PredatorPrey3-v0"), args.episodes, args.seed, act)
+    release = episode_stats(ReleaseJointEnv(args.release.resolve()), args.episodes, args.seed, act)
     summary: dict[str, Any] = {
         "command": f"python -m benchmarks.pmic_release_env_stats --release <release folder> --episodes {args.episodes} "
-        f"--seed {args.seed} --out {args.out.as_posix()}",
+        f"--seed {args.seed}" + ("" if args.model is None else f" --model {args.model.as_posix()} --algo {args.algo}")
+        + f" --out {args.out.as_posix()}",
         "machine": f"{platform.machine()}, Python {platform.python_version()}, NumPy {np.__version__}",
-        "policy": "scripted chaser (benchmarks.pmic_release_env_stats.chaser_actions)",
+        "policy": "scripted chaser (benchmarks.pmic_release_env_stats.chaser_actions)" if args.model is None
+        else f"greedy {args.algo} agent {args.model.as_posix()}",
         "statistics": compare(ours, release),
     }
     atomic_write_text(args.out, json.dumps(summary, indent=2) + "\n")
