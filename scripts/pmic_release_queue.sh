@@ -8,6 +8,7 @@
 #     bash scripts/pmic_release_queue.sh release_pmic_seed2:0.01:0.1:2 release_maddpg_seed3:0.0:0.0:3
 # Each item is NAME:MAX_ADV_C:MIN_ADV_C:SEED (plain MADDPG: both coefficients 0).
 set -u
+here="$(cd "$(dirname "$0")" && pwd)"
 release="${RELEASE:-/work/scratch/pmic_release_ckpt}"
 python="${RELEASE_PYTHON:-/work/scratch/pmic_venv/bin/python}"
 runs="${RUNS:-/work/scratch/release_ckpt}"
@@ -15,13 +16,7 @@ logs="${LOGS:-/work/scratch/release_logs}"
 mkdir -p "$runs" "$logs"
 cd "$release"
 export OMP_NUM_THREADS=1 PMIC_CHECKPOINT_EVERY=250000
-# Under sched_autogroup (Linux's default on desktops and many VMs) niceness only ranks the processes of one
-# session against each other, and each session gets an equal share of the CPU: a job started with setsid would
-# compete with an interactive shell as an equal whatever its niceness. When this script leads its own session,
-# lower that session's group as well (the file exists only where the kernel groups by session).
-if [ -w /proc/self/autogroup ] && [ "$(ps -o sid= -p $$ | tr -d ' ')" = "$$" ]; then
-    echo 10 > /proc/self/autogroup
-fi
+source "$here/lower_session_priority.sh"
 for item in "$@"; do
   IFS=: read -r name max_c min_c seed <<< "$item"
   [ -f "$runs/$name.done" ] && continue

@@ -24,13 +24,7 @@ fi
 [ -x "$study/.venv/bin/python" ] || bash "$study/scripts/setup.sh"
 cd "$study"
 export OMP_NUM_THREADS=1
-# Under sched_autogroup (Linux's default on desktops and many VMs) niceness only ranks the processes of one
-# session against each other, and each session gets an equal share of the CPU: a job started with setsid would
-# compete with an interactive shell as an equal whatever its niceness. When this script leads its own session,
-# lower that session's group as well (the file exists only where the kernel groups by session).
-if [ -w /proc/self/autogroup ] && [ "$(ps -o sid= -p $$ | tr -d ' ')" = "$$" ]; then
-    echo 10 > /proc/self/autogroup
-fi
+source "$root/scripts/lower_session_priority.sh"
 if [ -n "${STUDY_RUN:-}" ]; then
     exec nice -n 10 .venv/bin/python "$root/scripts/train_study_run.py" "$STUDY_RUN" --grid "$grid" --out "$out" "$@"
 fi
