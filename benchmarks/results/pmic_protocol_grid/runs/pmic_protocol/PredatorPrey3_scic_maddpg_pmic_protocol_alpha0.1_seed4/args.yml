@@ -1,0 +1,29 @@
+!!python/object/apply:collections.OrderedDict
+- - - alpha
+    - 0.1
+  - - checkpoint_freq
+    - 100000
+  - - eval_episodes
+    - null
+  - - eval_freq
+    - 20000
+  - - eval_seed
+    - 1000000
+  - - grid
+    - pmic_protocol
+  - - hyperparams
+    - {}
+  - - keep_replay_buffer
+    - false
+  - - method
+    - scic_maddpg_pmic_protocol
+  - - method_hyperparams
+    - {}
+  - - overrides
+    - null
+  - - seed
+    - 4
+  - - task
+    - sb3_scic/PredatorPrey3-v0
+  - - timesteps
+    - 2000000

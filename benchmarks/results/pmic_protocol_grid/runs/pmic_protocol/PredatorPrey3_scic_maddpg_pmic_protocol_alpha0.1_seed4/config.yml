@@ -1,0 +1,49 @@
+!!python/object/apply:collections.OrderedDict
+- - - actor_regularization
+    - 0.0
+  - - alpha
+    - 0.1
+  - - batch_size
+    - 1024
+  - - buffer_size
+    - 1000000
+  - - critic_learning_rate
+    - 0.001
+  - - env_kwargs
+    - max_cycles: 25
+  - - gamma
+    - 0.95
+  - - gradient_steps
+    - 1
+  - - intervention
+    - uniform
+  - - learning_rate
+    - 0.0001
+  - - learning_starts
+    - 1024
+  - - max_grad_norm
+    - 0.5
+  - - mi_estimator
+    - mine
+  - - n_envs
+    - 1
+  - - n_samples
+    - 64
+  - - n_timesteps
+    - 2000000.0
+  - - noise_std
+    - 0.2
+  - - noise_type
+    - decaying-ornstein-uhlenbeck
+  - - others_actions
+    - current
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=[64, 64], critic='team')
+  - - random_warmup
+    - false
+  - - tau
+    - 0.01
+  - - train_freq
+    - 100
